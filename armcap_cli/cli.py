@@ -1,0 +1,103 @@
+"""The `armcap` command line: click commands that parse, call one pipeline function and report.
+
+Heavy modules are imported inside the commands so that `armcap --help` answers at once. Only
+`ArmcapError` becomes `Error: ...` with exit code 1; anything else is a bug and shows a traceback.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import click
+
+from armcap_cli import __version__
+from armcap_cli.errors import ArmcapError
+
+
+@dataclass(frozen=True)
+class Globals:
+    """Options given before the subcommand."""
+
+    config_file: Path | None
+    overrides: tuple[str, ...]
+    quiet: bool
+    verbose: int
+
+
+def _reports_errors(func):
+    """Turn `ArmcapError` into click's `Error: ...` line and exit code 1."""
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        try:
+            return func(*args, **kwargs)
+        except ArmcapError as exc:
+            raise click.ClickException(str(exc)) from None
+    return wrapper
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    click.echo(f"Warning: {message}", err=True)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="armcap")
+@click.option("--config", "config_file", type=click.Path(dir_okay=False, path_type=Path),
+              help="YAML settings merged over configs/default.yaml (session.yaml and --set win).")
+@click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
+              help="Override one setting, value read as YAML (repeatable), e.g. "
+                   "--set track.alpha_step_deg=1.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bars or summaries.")
+@click.option("-v", "--verbose", count=True, help="More detail on stderr (repeatable).")
+@click.pass_context
+def main(ctx: click.Context, config_file: Path | None, overrides: tuple[str, ...], quiet: bool,
+         verbose: int) -> None:
+    """armcap: measure how a person's left arm moves, from two ordinary cameras.
+
+    A batch processor for recorded stereo sessions (Moeslund & Granum's multiple-cue,
+    analysis-by-synthesis arm tracker). Each command reads a session folder and the layered
+    YAML settings and writes its artefacts under SESSION/armcap/ unless told otherwise.
+    """
+    warnings.showwarning = _show_warning
+    ctx.obj = Globals(config_file, overrides, quiet, verbose)
+
+
+@main.command()
+@click.argument("session", type=click.Path(path_type=Path))
+@click.pass_obj
+@_reports_errors
+def info(g: Globals, session: Path) -> None:
+    """Print what a session holds: frames, size, fps, calibration views, ground truth."""
+    from armcap_cli import pipeline
+
+    click.echo(pipeline.run_info(session, config_file=g.config_file, overrides=g.overrides))
+
+
+@main.command()
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--seed", type=int, required=True, help="Random seed: same seed, same bytes.")
+@click.option("--frames", type=click.IntRange(min=1), default=120, show_default=True,
+              help="Number of frames to render.")
+@click.option("--variant", type=click.Choice(["easy", "standard", "hard"]), default="standard",
+              show_default=True, help="Sleeve looseness, noise, tilt, speed and occlusion.")
+@click.option("--format", "image_format", type=click.Choice(["png", "jpg"]), default="png",
+              show_default=True, help="Image files to write (jpg at quality 92).")
+@click.option("--force", is_flag=True, help="Replace OUT if it exists.")
+@click.pass_obj
+@_reports_errors
+def synth(g: Globals, out: Path, seed: int, frames: int, variant: str, image_format: str,
+          force: bool) -> None:
+    """Render a synthetic stereo session with ground truth (per the session contract)."""
+    from armcap_cli import pipeline
+
+    summary = pipeline.run_synth(out, seed=seed, frames=frames, variant=variant,
+                                 image_format=image_format, force=force, quiet=g.quiet)
+    if not g.quiet:
+        click.echo(summary)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

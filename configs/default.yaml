@@ -1,0 +1,76 @@
+# armcap default settings. Every tunable of every stage is here, with its unit in the key name.
+# Layers merge key by key: this file <- --config FILE <- <session>/session.yaml <- --set key=value.
+# Angles are in degrees here (and in the CSV); armcap works in radians inside.
+
+fps: 30.0                        # frames per second of the recording (session.yaml sets it)
+
+checkerboard:
+  inner_corners: [9, 6]          # inner corners: columns, rows (NOT squares: a 10x7-square board is 9x6)
+  square_mm: 30.0                # side of one square in mm (use 1 for a board of unknown size: lengths are then in squares)
+
+subject:                         # body model, camera axes (x right, y down, z forward), mm
+  upper_arm_mm: 290              # |SE| shoulder centre -> elbow centre
+  forearm_mm: 360                # |EH| elbow centre -> hand centre
+  shoulder_from_head_mm: [170, 230, 70]   # left shoulder centre minus head point
+  torso:                         # elliptic cylinder, axis vertical (camera y)
+    centre_from_head_mm: [0, 480, 90]
+    radii_mm: [170, 110]         # half width (x), half depth (z)
+    height_mm: 560               # extends +-height/2 along y about the centre
+  head:
+    centre_from_head_mm: [0, 0, 90]
+    radii_mm: [80, 95]
+    height_mm: 230
+
+calibration:
+  min_views: 8                   # fewer usable stereo pairs than this is an error
+  detector: sb_then_classic      # sb_then_classic | sb | classic (classic refines with cornerSubPix)
+  drop_factor: 3.0               # drop views whose RMS reprojection error exceeds factor x median, then redo
+  drop_min_px: 0.5               # ... but never drop a view whose RMS is below this many px
+  joint_refinement: true         # after the stereo solve with fixed intrinsics, refine everything jointly
+  workers: 0                     # processes for corner detection; 0 = one per core
+  try_neighbour_boards: true     # when no board is found, try neighbouring corner counts to explain why
+
+segment:
+  downsample: 8                  # blob labelling runs on the image shrunk by this factor (the paper uses 8)
+  skin:                          # chromatic colours r = R/(R+G+B), g = G/(R+G+B)
+    r_min: 0.38
+    r_max: 0.62
+    g_min: 0.24
+    g_max: 0.37
+    min_intensity: 90            # R+G+B below this is too dark for chromaticity to mean anything
+  head:                          # blob shape that can be a face, full-resolution px
+    min_area_px: 400
+    max_area_px: 40000
+    max_elongation: 2.5          # ratio of the blob's principal axes
+    min_fill: 0.45               # blob area / area of its moment ellipse
+  hand:
+    min_area_px: 120
+    max_area_px: 15000
+    max_elongation: 3.5
+    min_fill: 0.35
+  search_margin_px: 48           # search window half-size around the predicted centre, full-resolution px
+  search_growth: 2.0             # the window grows by this factor after each miss, then falls back to the whole image
+  background_threshold: 28       # |frame - background| (grey levels, after brightness normalisation) above this is foreground
+  closing_kernel_px: 7           # morphological closing of the silhouette, elliptic kernel size in px
+  roi_margin_mm: 120             # the arm region of interest reaches this far beyond the arm's span
+  body_mask_margin_px: 4         # head and torso model outlines are grown by this much before masking
+
+triangulate:
+  max_reproj_px: 4.0             # head/hand points with a larger reprojection error are marked, not used
+  refine: true                   # refine the linear (DLT) point by minimising reprojection error
+
+track:
+  cameras: both                  # both | left | right: silhouettes used for matching
+  alpha_step_deg: 2.0            # elbow-circle grid step
+  arm_width_px: 1                # width of the synthesised arm in equation 13 (the paper: 1 suffices)
+  peak: exhaustive               # exhaustive (argmax over the legal grid) | slope (the paper's climb from the arc's middle)
+  limits:                        # Table 1, the contract's convention
+    theta_s_deg: [0, 180]
+    phi_s_deg: [-45, 135]
+    theta_e_deg: [0, 145]
+    phi_e_deg: [-90, 45]
+    undefined_within_deg: 10     # phi limits are not applied within this of the poles (see the session contract)
+  max_speed_deg_s: 400           # angular speed of each arm segment
+  max_accel_deg_s2: 4000         # angular acceleration of each arm segment
+  collision_step_mm: 20          # spacing of the points tested against torso and head
+  samples_per_segment: 40        # points projected per arm segment when matching the silhouette
