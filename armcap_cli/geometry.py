@@ -58,27 +58,33 @@ def rodrigues_to_matrix(rvec: np.ndarray) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * kx + (1.0 - np.cos(angle)) * (kx @ kx)
 
 
+def _angle_and_axis_part(R: np.ndarray) -> tuple[float, np.ndarray]:
+    """The rotation angle (rad) of R and w = vee(R - R^T) = 2 sin(angle) axis."""
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    # atan2 of sine and cosine: arccos of the trace alone loses half the digits near 0 and pi.
+    return float(np.arctan2(np.linalg.norm(w) / 2.0, (np.trace(R) - 1.0) / 2.0)), w
+
+
 def matrix_to_rodrigues(R: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3) -> rotation vector (3,), angle in [0, pi]."""
     R = np.asarray(R, dtype=np.float64)
-    cos_a = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    angle = float(np.arccos(cos_a))
-    if angle < 1e-12:
-        return np.zeros(3)
-    if np.pi - angle < 1e-6:
-        # Near a half turn the antisymmetric part vanishes; read the axis off R + I.
-        B = (R + np.eye(3)) / 2.0
-        axis = np.sqrt(np.clip(np.diag(B), 0.0, None))
-        i = int(np.argmax(axis))
-        axis = B[i] / axis[i]
-        return axis / np.linalg.norm(axis) * angle
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return w / (2.0 * np.sin(angle)) * angle
+    angle, w = _angle_and_axis_part(R)
+    if angle < np.pi / 2:
+        n = float(np.linalg.norm(w))
+        return np.zeros(3) if n == 0.0 else w / n * angle
+    # Past a quarter turn read the axis off the symmetric part, (R + R^T)/2 - cos(a) I =
+    # (1 - cos a) k k^T, which stays well conditioned up to a half turn; w only gives the sign.
+    S = (R + R.T) / 2.0 - np.cos(angle) * np.eye(3)
+    i = int(np.argmax(np.diag(S)))
+    axis = S[i] / np.linalg.norm(S[i])
+    if axis @ w < 0.0:
+        axis = -axis
+    return axis * angle
 
 
 def rotation_angle(R: np.ndarray) -> float:
     """The angle (rad) of a rotation matrix."""
-    return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+    return _angle_and_axis_part(np.asarray(R, dtype=np.float64))[0]
 
 
 # ---------------------------------------------------------------------------- distortion
@@ -115,7 +121,9 @@ def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, *, iterations: int 
         dx = (d * f[..., 0] - b * f[..., 1]) / det
         dy = (-c * f[..., 0] + a * f[..., 1]) / det
         xy = xy - np.stack([dx, dy], axis=-1)
-        if np.nanmax(np.abs(f)) < 1e-13:
+        # NaN marks "not observed" and passes through; nanmax would warn on all-NaN or empty input.
+        err = np.abs(f)[np.isfinite(f)]
+        if err.size == 0 or err.max() < 1e-13:
             break
     return xy
 
