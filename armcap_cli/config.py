@@ -93,14 +93,14 @@ class BlobShape:
 
 @dataclass(frozen=True)
 class SegmentSettings:
-    downsample: int = _spec("a whole number >= 1", 1, 64)
+    downsample: int = _spec("a whole number in [1, 64]", 1, 64)
     skin: SkinSettings = _spec("a mapping")
     head: BlobShape = _spec("a mapping")
     hand: BlobShape = _spec("a mapping")
     search_margin_px: float = _positive("length in px")
     search_growth: float = _spec("a factor >= 1", 1.0, None)
     background_threshold: float = _positive("difference in grey levels")
-    closing_kernel_px: int = _spec("a whole number >= 1", 1, 99)
+    closing_kernel_px: int = _spec("a whole number in [1, 99]", 1, 99)
     roi_margin_mm: float = _spec("a length in mm >= 0", 0.0, None)
     body_mask_margin_px: float = _spec("a length in px >= 0", 0.0, None)
 
@@ -115,10 +115,14 @@ class TriangulateSettings:
 class AngleLimits:
     """Table 1 of the paper, in the contract's convention; YAML in degrees."""
 
-    theta_s_rad: tuple[float, float] = _spec("two angles in degrees (min, max)")
-    phi_s_rad: tuple[float, float] = _spec("two angles in degrees (min, max)")
-    theta_e_rad: tuple[float, float] = _spec("two angles in degrees (min, max)")
-    phi_e_rad: tuple[float, float] = _spec("two angles in degrees (min, max)")
+    theta_s_rad: tuple[float, float] = _spec("two angles in degrees (min, max) in [0, 180]",
+                                             0.0, math.pi)
+    phi_s_rad: tuple[float, float] = _spec("two angles in degrees (min, max) in [-180, 180]",
+                                           -math.pi, math.pi)
+    theta_e_rad: tuple[float, float] = _spec("two angles in degrees (min, max) in [0, 180]",
+                                             0.0, math.pi)
+    phi_e_rad: tuple[float, float] = _spec("two angles in degrees (min, max) in [-180, 180]",
+                                           -math.pi, math.pi)
     undefined_within_rad: float = _spec("an angle in degrees in [0, 90]", 0.0, math.pi / 2)
 
 
@@ -127,13 +131,13 @@ class TrackSettings:
     cameras: Literal["both", "left", "right"] = _spec("a camera choice")
     alpha_step_rad: float = _spec("an angle in degrees in (0, 30]", 0.0, math.pi / 6,
                                   lo_open=True)
-    arm_width_px: int = _spec("a whole number >= 1", 1, 99)
+    arm_width_px: int = _spec("a whole number in [1, 99]", 1, 99)
     peak: Literal["exhaustive", "slope"] = _spec("a peak-search method")
     limits: AngleLimits = _spec("a mapping")
     max_speed_rad_s: float = _positive("angular speed in deg/s")
     max_accel_rad_s2: float = _positive("angular acceleration in deg/s^2")
     collision_step_mm: float = _positive("length in mm")
-    samples_per_segment: int = _spec("a whole number >= 2", 2, 10000)
+    samples_per_segment: int = _spec("a whole number in [2, 10000]", 2, 10000)
 
 
 @dataclass(frozen=True)
@@ -245,7 +249,8 @@ def set_layer(items: typing.Iterable[str]) -> Layer:
 
 def _check_known(layer: Layer) -> None:
     known = known_keys()
-    sections = {k.rsplit(".", 1)[0] for k in known if "." in k}
+    # Every ancestor of a leaf is a section, also one that holds only sections.
+    sections = {k.rsplit(".", i)[0] for k in known for i in range(1, k.count(".") + 1)}
     known_set = set(known)
 
     def walk(node: Mapping[str, Any], prefix: str) -> None:
@@ -272,13 +277,14 @@ def merge_layers(layers: typing.Sequence[Layer]) -> tuple[dict[str, Any], dict[s
     def walk(dst: dict[str, Any], src: Mapping[str, Any], prefix: str, source: str) -> None:
         for key, value in src.items():
             path = prefix + str(key)
+            # Record mappings too: a leaf given as a mapping is then blamed on its own layer.
+            origin[path] = source
             if isinstance(value, dict):
                 if not isinstance(dst.get(key), dict):
                     dst[key] = {}
                 walk(dst[key], value, path + ".", source)
             else:
                 dst[key] = copy.deepcopy(value)
-                origin[path] = source
 
     for layer in layers:
         _check_known(layer)
@@ -287,8 +293,9 @@ def merge_layers(layers: typing.Sequence[Layer]) -> tuple[dict[str, Any], dict[s
 
 
 def _describe(value: Any) -> str:
-    return repr(value) if isinstance(value, str) else yaml.safe_dump(value).strip().removesuffix(
-        "\n...").replace("\n", " ")
+    # Flow style, so a list reads as in the YAML the user wrote: [0, 200], not "- 0 - 200".
+    return repr(value) if isinstance(value, str) else yaml.safe_dump(
+        value, default_flow_style=True).strip().removesuffix("\n...").replace("\n", " ")
 
 
 def _convert_leaf(value: Any, hint: Any, meta: Mapping[str, Any], where: str, degrees: bool):
