@@ -12,6 +12,7 @@ import copy
 import dataclasses
 import difflib
 import math
+import re
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -278,6 +279,8 @@ def merge_layers(layers: typing.Sequence[Layer]) -> tuple[dict[str, Any], dict[s
         for key, value in src.items():
             path = prefix + str(key)
             # Record mappings too: a leaf given as a mapping is then blamed on its own layer.
+            # Re-insert, so origin is ordered by last write and its sources come in layer order.
+            origin.pop(path, None)
             origin[path] = source
             if isinstance(value, dict):
                 if not isinstance(dst.get(key), dict):
@@ -302,7 +305,11 @@ def _convert_leaf(value: Any, hint: Any, meta: Mapping[str, Any], where: str, de
     desc = meta.get("desc", "a valid value")
 
     def fail() -> typing.NoReturn:
-        raise ConfigError(f"{where} must be {desc}, got {_describe(value)}")
+        hint = ""
+        if isinstance(value, str) and re.fullmatch(r"[-+]?\d+(\.\d*)?[eE][-+]?\d+", value):
+            # PyYAML follows YAML 1.1, where 1e6 is text; 1.0e+6 is the number.
+            hint = " (YAML reads this as text; write it with a point and a sign, e.g. 1.0e+6)"
+        raise ConfigError(f"{where} must be {desc}, got {_describe(value)}{hint}")
 
     def number(v: Any, kind: type) -> float | int:
         if isinstance(v, bool) or not isinstance(v, int | float):
@@ -362,21 +369,36 @@ def _build(cls: type, values: Mapping[str, Any], origin: Mapping[str, str], pref
     return cls(**kwargs)
 
 
+def _layer_order(origin: Mapping[str, str]) -> list[str]:
+    """The sources that set something, in layer order (origin is ordered by last write)."""
+    return list(dict.fromkeys(origin.values()))
+
+
 def _check_relations(s: Settings, origin: Mapping[str, str]) -> None:
     """Cross-field checks that a single field's range cannot express."""
     def where(path: str) -> str:
         return f"{origin.get(path, 'config')}: {path}"
 
+    rank = {source: i for i, source in enumerate(_layer_order(origin))}
+
+    def check_below(lo_path: str, hi_path: str, lo: float, hi: float) -> None:
+        if lo < hi:
+            return
+        # Blame the key of the later layer: that is the one the user changed.
+        src_lo, src_hi = origin.get(lo_path, "config"), origin.get(hi_path, "config")
+        if rank.get(src_hi, -1) > rank.get(src_lo, -1):
+            raise ConfigError(f"{src_hi}: {hi_path} must be above {lo_path} ({lo:g}), "
+                              f"got {hi:g}")
+        raise ConfigError(f"{src_lo}: {lo_path} must be below {hi_path} ({hi:g}), got {lo:g}")
+
     skin = s.segment.skin
     for a in ("r", "g"):
-        if getattr(skin, f"{a}_min") >= getattr(skin, f"{a}_max"):
-            raise ConfigError(f"{where(f'segment.skin.{a}_min')} must be below "
-                              f"segment.skin.{a}_max")
+        check_below(f"segment.skin.{a}_min", f"segment.skin.{a}_max",
+                    getattr(skin, f"{a}_min"), getattr(skin, f"{a}_max"))
     for name in ("head", "hand"):
         shape = getattr(s.segment, name)
-        if shape.min_area_px >= shape.max_area_px:
-            raise ConfigError(f"{where(f'segment.{name}.min_area_px')} must be below "
-                              f"segment.{name}.max_area_px")
+        check_below(f"segment.{name}.min_area_px", f"segment.{name}.max_area_px",
+                    shape.min_area_px, shape.max_area_px)
     for name in ("theta_s", "phi_s", "theta_e", "phi_e"):
         lo, hi = getattr(s.track.limits, f"{name}_rad")
         if lo >= hi:
@@ -429,6 +451,6 @@ def _session_label(path: Path) -> str:
 
 def dump_config(resolved: ResolvedConfig) -> str:
     """The merged settings as YAML text, with a header saying where each layer came from."""
-    sources = sorted(set(resolved.origin.values()), key=list(resolved.origin.values()).index)
+    sources = _layer_order(resolved.origin)
     header = "# armcap effective settings (merged: " + " <- ".join(sources) + ")\n"
     return header + yaml.safe_dump(dict(resolved.merged), sort_keys=False)

@@ -43,7 +43,7 @@ segment:
     max_area_px: 40000
     max_elongation: 2.5          # ratio of the blob's principal axes
     min_fill: 0.45               # blob area / area of its moment ellipse
-  hand:
+  hand:                          # blob shape that can be a hand, full-resolution px (keys as for head)
     min_area_px: 120
     max_area_px: 15000
     max_elongation: 3.5
