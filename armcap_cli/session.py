@@ -99,6 +99,17 @@ def _sample(names: Sequence[str], n: int = 3) -> str:
     return shown + (f" and {len(names) - n} more" if len(names) > n else "")
 
 
+def _by_stem(folder: Path) -> dict[str, Path]:
+    out: dict[str, Path] = {}
+    for path in list_images(folder):
+        if path.stem in out:
+            # 001.png and 001.jpg would otherwise be one frame, silently read from either file.
+            raise SessionLayoutError(f"{folder}/: {out[path.stem].name} and {path.name} are the "
+                                     "same frame name; keep one of them")
+        out[path.stem] = path
+    return out
+
+
 def pair_by_name(left_dir: Path, right_dir: Path, *, what: str) -> list[tuple[str, Path, Path]]:
     """Pair the images of two camera folders by file name (stem, so .png may pair with .jpg).
 
@@ -108,8 +119,8 @@ def pair_by_name(left_dir: Path, right_dir: Path, *, what: str) -> list[tuple[st
         if not folder.is_dir():
             raise SessionLayoutError(f"{folder}/: missing; a session needs {what} images of both "
                                      "cameras in left/ and right/")
-    left = {p.stem: p for p in list_images(left_dir)}
-    right = {p.stem: p for p in list_images(right_dir)}
+    left = _by_stem(left_dir)
+    right = _by_stem(right_dir)
     if not left:
         raise SessionLayoutError(f"{left_dir}/: no PNG or JPEG images")
     if not right:
@@ -231,6 +242,11 @@ def _video_info(path: Path) -> tuple[int, tuple[int, int]]:
         ok, image = cap.read()
         if not ok or image is None:
             raise SessionLayoutError(f"{path}: no frame can be decoded")
+        if count <= 0:
+            # Some containers and streams do not report a count: count by reading through.
+            count = 1
+            while cap.grab():
+                count += 1
         return count, (image.shape[1], image.shape[0])
     finally:
         cap.release()
