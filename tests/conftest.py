@@ -1,4 +1,8 @@
-"""Shared fixtures: tiny session folders in tmp_path, an asymmetric stereo rig, settings."""
+"""Shared fixtures: tiny session folders in tmp_path, an asymmetric stereo rig, settings.
+
+The image helpers (frame_bgr, write_image, write_video) are plain functions: test modules use
+`from conftest import ...` (tests/ is not a package, so pytest puts it on sys.path).
+"""
 
 from __future__ import annotations
 
@@ -36,8 +40,8 @@ def write_image(path: Path, image: np.ndarray) -> Path:
 
 
 def video_writer(path: Path, size_px: tuple[int, int], fps: float = 30.0) -> cv2.VideoWriter:
-    """An OpenCV writer for `path`: MJPG if this OpenCV can, else mp4v."""
-    for fourcc in ("MJPG", "mp4v"):
+    """An OpenCV writer for `path`: MJPG or mp4v, whichever this OpenCV writes in its container."""
+    for fourcc in ("mp4v", "MJPG") if path.suffix == ".mp4" else ("MJPG", "mp4v"):
         writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), fps, size_px)
         if writer.isOpened():
             return writer
