@@ -161,5 +161,7 @@ def arm_collides(shoulder_mm: np.ndarray, elbow_mm: np.ndarray, hand_mm: np.ndar
     ], axis=-2)
     hit = np.zeros(pts.shape[:-1], dtype=bool)
     for centre, cyl in body_cylinders(head_mm, subject):
-        hit |= inside_cylinder(pts, np.asarray(centre)[..., None, :], cyl.radii_mm, cyl.height_mm)
+        # Not in place: a batch of heads may broadcast against a single arm (or the reverse).
+        hit = hit | inside_cylinder(pts, np.asarray(centre)[..., None, :], cyl.radii_mm,
+                                    cyl.height_mm)
     return hit.any(axis=-1)
