@@ -157,13 +157,18 @@ def _run(pool, job, items: list[int]) -> Iterator:
 
 
 def write_session(out: Path, *, seed: int, n_frames: int, variant: str, image_format: str,
-                  force: bool, progress: Progress, workers: int | None = None) -> str:
-    """Render a whole session into `out`; returns a summary line."""
+                  force: bool, progress: Progress, workers: int | None = None,
+                  n_views: int = 16) -> str:
+    """Render a whole session into `out`; returns a summary line.
+
+    `n_views` calibration views are drawn, two of them partly out of one camera's frame.
+    """
     out = Path(out)
     if out.exists() and any(out.iterdir()) and not force:
         raise SessionLayoutError(f"{out}: exists and is not empty; pass --force to replace it")
     workers = workers if workers is not None else min(os.cpu_count() or 1, 4)
-    scene = draw_scene(seed, n_frames, variant)
+    scene = draw_scene(seed, n_frames, variant, n_views=n_views,
+                       n_out_of_frame=min(2, max(n_views - 8, 0)))
     rays = {cam: synth_render.camera_rays(scene, cam) for cam in CAMERAS}
     head_body = head_point_body(scene, rays)
 
