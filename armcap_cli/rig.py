@@ -135,10 +135,13 @@ def rig_from_dict(data: dict[str, Any], source: str = "calibration.yaml") -> Ste
         return a.reshape(shape)
 
     size = array("image_size_px", (2,))
-    rms = data.get("stereo", {}).get("rms_px")
-    return StereoRig(array("left.K", (3, 3)), array("left.dist", (5,)), array("right.K", (3, 3)),
-                     array("right.dist", (5,)), array("stereo.R", (3, 3)),
-                     array("stereo.T_mm", (3,)), (int(size[0]), int(size[1])),
+    arrays = (array("left.K", (3, 3)), array("left.dist", (5,)), array("right.K", (3, 3)),
+              array("right.dist", (5,)), array("stereo.R", (3, 3)), array("stereo.T_mm", (3,)))
+    # Read after the arrays: by then `stereo` is known to be a mapping.
+    rms = data["stereo"].get("rms_px")
+    if rms is not None and (isinstance(rms, bool) or not isinstance(rms, int | float)):
+        raise CalibrationError(f"{source}: stereo.rms_px must be a number or null, got {rms!r}")
+    return StereoRig(*arrays, (int(size[0]), int(size[1])),
                      math.nan if rms is None else float(rms))
 
 
