@@ -5,9 +5,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+import yaml
 
 from armcap_cli import geometry
-from armcap_cli.rig import fundamental_matrix
+from armcap_cli.rig import dump_yaml, fundamental_matrix
 
 
 def _points_in_front(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -278,3 +279,33 @@ def test_body_cam_round_trip_and_read_only(rng):
     np.testing.assert_allclose(geometry.cam_to_body(v), v @ geometry.R_BODY_FROM_CAM.T)
     with pytest.raises(ValueError):
         geometry.R_BODY_FROM_CAM[0, 0] = 2.0
+
+
+# ---------------------------------------------------------------------------- the rig's YAML form
+
+
+def test_rig_dict_round_trip(rig):
+    from armcap_cli.rig import rig_from_dict, rig_to_dict
+
+    back = rig_from_dict(yaml.safe_load(dump_yaml(rig_to_dict(rig))))
+    for name in ("K_left", "dist_left", "K_right", "dist_right", "R_right_from_left",
+                 "t_right_from_left_mm"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(rig, name))
+    assert back.image_size_px == rig.image_size_px and np.isnan(back.rms_px)
+
+
+@pytest.mark.parametrize(("edit", "message"), [
+    (lambda d: d.update(stereo=5), "rig.yaml: missing key stereo.R"),
+    (lambda d: d["stereo"].update(rms_px="low"),
+     "rig.yaml: stereo.rms_px must be a number or null, got 'low'"),
+    (lambda d: d["left"].update(K=[1, 2]), "rig.yaml: left.K must be (3, 3) finite numbers"),
+])
+def test_rig_from_dict_errors_name_the_key(rig, edit, message):
+    from armcap_cli.errors import CalibrationError
+    from armcap_cli.rig import rig_from_dict, rig_to_dict
+
+    data = rig_to_dict(rig)
+    edit(data)
+    with pytest.raises(CalibrationError) as info:
+        rig_from_dict(data, "rig.yaml")
+    assert str(info.value) == message
