@@ -77,6 +77,32 @@ def info(g: Globals, session: Path) -> None:
 
 
 @main.command()
+@click.argument("session", required=False, type=click.Path(path_type=Path))
+@click.option("-o", "--out", type=click.Path(path_type=Path),
+              help="Output folder, or a .yaml file path [default: SESSION/armcap/, or . for "
+                   "--left/--right].")
+@click.option("--left", metavar="DIR|GLOB", help="Left images without a session, e.g. "
+              "'imgs/left*.jpg'.")
+@click.option("--right", metavar="DIR|GLOB", help="Right images, paired with --left by name.")
+@click.option("--board", metavar="COLSxROWS", help="Inner corners, e.g. 9x6 "
+              "(overrides checkerboard.inner_corners).")
+@click.option("--square-mm", type=float, help="Side of one square in mm; 1 if unknown "
+              "(overrides checkerboard.square_mm).")
+@click.pass_obj
+@_reports_errors
+def calibrate(g: Globals, session: Path | None, out: Path | None, left: str | None,
+              right: str | None, board: str | None, square_mm: float | None) -> None:
+    """Calibrate the stereo rig from checkerboard views -> calibration.yaml (+ .toml, pictures)."""
+    from armcap_cli import pipeline
+
+    summary = pipeline.run_calibrate(session, out=out, left=left, right=right, board=board,
+                                     square_mm=square_mm, config_file=g.config_file,
+                                     overrides=g.overrides, quiet=g.quiet)
+    if not g.quiet:
+        click.echo(summary)
+
+
+@main.command()
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--seed", type=int, required=True, help="Random seed: same seed, same bytes.")
 @click.option("--frames", type=click.IntRange(min=1), default=120, show_default=True,

@@ -73,6 +73,9 @@ class CalibrationSettings:
     joint_refinement: bool = _spec("true or false")
     workers: int = _spec("a whole number >= 0 (0 = one per core)", 0, None)
     try_neighbour_boards: bool = _spec("true or false")
+    subpix_window_fraction: float = _spec("a fraction in (0, 0.5] of the corner spacing", 0.0,
+                                          0.5, lo_open=True)
+    warn_rms_px: float = _positive("length in px")
 
 
 @dataclass(frozen=True)

@@ -73,6 +73,82 @@ def run_info(session_path: Path, *, config_file: Path | None = None,
     return "\n".join(lines)
 
 
+# ---------------------------------------------------------------------------- calibrate
+
+
+def run_calibrate(session_path: Path | None, *, out: Path | None = None,
+                  left: str | None = None, right: str | None = None, board: str | None = None,
+                  square_mm: float | None = None, config_file: Path | None = None,
+                  overrides: Iterable[str] = (), quiet: bool = False) -> str:
+    """Calibrate a stereo rig from SESSION/calibration/ or loose --left/--right images.
+
+    Writes `calibration.yaml` (or the .yaml file `out` names), `calibration.toml`,
+    `calibration/*.png` and `config.used.yaml` into the output folder, each atomically and
+    only once everything has been computed. Returns the summary table and a final line.
+    """
+    from armcap_cli import calibration, calibration_io
+    from armcap_cli.errors import ConfigError
+
+    loose = session_path is None
+    if not loose and (left or right):
+        raise ConfigError("give SESSION or --left/--right, not both")
+    if loose and not (left and right):
+        raise ConfigError("give a SESSION folder, or both --left and --right image folders or "
+                          "globs")
+    session = None if loose else open_session(session_path)
+    extra = calibration_io.board_overrides(board, square_mm)
+    resolved = resolve_config(session, config_file=config_file,
+                              overrides=(*overrides, *extra))
+    calibration_io.check_square_given(dict(resolved.origin), loose)
+    s, cal = resolved.settings, resolved.settings.calibration
+    if loose:
+        pairs = calibration_io.pair_loose(left, right)
+        where = f"--left {left!r} / --right {right!r}"
+    else:
+        pairs = pair_by_name(session.calibration_dir / "left", session.calibration_dir / "right",
+                             what="calibration")
+        where = f"{session.calibration_dir}/"
+    yaml_path = (out if out is not None and out.suffix in (".yaml", ".yml") else
+                 (out or (Path(".") if loose else session.default_out)) / "calibration.yaml")
+    out_dir = yaml_path.parent
+    the_board = calibration.Board(s.checkerboard.inner_corners, s.checkerboard.square_mm)
+    paths = [p for _, lp, rp in pairs for p in (lp, rp)]
+    found = calibration_io.detect_views(
+        paths, the_board.inner_corners, detector=cal.detector,
+        subpix_window_fraction=cal.subpix_window_fraction, workers=cal.workers,
+        progress=lambda it, total, desc: progress(it, total=total, desc=desc, quiet=quiet))
+    dets_left, dets_right = found[0::2], found[1::2]
+    calibration_io.check_sizes(pairs, dets_left, dets_right)
+    if not any(d.found for d in found):
+        neighbours = (calibration_io.count_boards(
+            paths, calibration.neighbour_boards(the_board.inner_corners), workers=cal.workers)
+            if cal.try_neighbour_boards else {})
+        raise calibration_io.no_board_error(where, the_board, len(pairs), neighbours, loose)
+    result = calibration.calibrate(
+        [name for name, _, _ in pairs], dets_left, dets_right, the_board,
+        min_views=cal.min_views, drop_factor=cal.drop_factor, drop_min_px=cal.drop_min_px,
+        joint_refinement=cal.joint_refinement, warn_rms_px=cal.warn_rms_px, where=where)
+    files = calibration_io.render_outputs(result, pairs, dets_left, dets_right,
+                                          drop_factor=cal.drop_factor,
+                                          drop_min_px=cal.drop_min_px)
+    outputs.remove_stale_temps(out_dir)
+    stale = out_dir / "calibration" / "views"
+    for old in (stale.glob("*.*") if stale.is_dir() else ()):
+        if f"calibration/views/{old.name}" not in files:
+            old.unlink()
+    for rel, data in files.items():
+        outputs.write_bytes(out_dir / rel, data)
+    outputs.write_text(yaml_path.with_suffix(".toml"), calibration_io.calibration_toml(result))
+    write_config_used(out_dir, resolved)
+    outputs.write_text(yaml_path, calibration_io.calibration_yaml(result))
+    from armcap_cli.calibration_report import summary_table
+
+    rig = result.rig
+    return (summary_table(result, where) + f"\ncalibrated: {len(result.used_names)} of "
+            f"{len(pairs)} pairs used, stereo RMS {rig.rms_px:.3f} px, baseline "
+            f"{rig.baseline_mm:.4g} {the_board.length_unit} -> {yaml_path}")
+
+
 # ---------------------------------------------------------------------------- synth
 
 

@@ -29,6 +29,8 @@ calibration:
   joint_refinement: true         # after the stereo solve with fixed intrinsics, refine everything jointly
   workers: 0                     # processes for corner detection; 0 = one per core
   try_neighbour_boards: true     # when no board is found, try neighbouring corner counts to explain why
+  subpix_window_fraction: 0.35   # cornerSubPix half-window as a fraction of the smallest corner spacing in px (stays inside the squares)
+  warn_rms_px: 1.0               # warn when the stereo RMS reprojection error is above this many px
 
 segment:
   downsample: 8                  # blob labelling runs on the image shrunk by this factor (the paper uses 8)
