@@ -85,6 +85,8 @@ class SkinSettings:
     g_min: float = _spec("a chromaticity in [0, 1]", 0.0, 1.0)
     g_max: float = _spec("a chromaticity in [0, 1]", 0.0, 1.0)
     min_intensity: int = _spec("a sum R+G+B in [0, 765]", 0, 765)
+    min_relative_intensity: float = _spec("a fraction in [0, 1] of the blob's median R+G+B",
+                                          0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -98,11 +100,17 @@ class BlobShape:
 @dataclass(frozen=True)
 class SegmentSettings:
     downsample: int = _spec("a whole number in [1, 64]", 1, 64)
+    min_cell_fill: float = _spec("a fraction in (0, 1] of a downsampled cell", 0.0, 1.0,
+                                 lo_open=True)
     skin: SkinSettings = _spec("a mapping")
     head: BlobShape = _spec("a mapping")
     hand: BlobShape = _spec("a mapping")
     search_margin_px: float = _positive("length in px")
     search_growth: float = _spec("a factor >= 1", 1.0, None)
+    forget_after_misses: int = _spec("a whole number >= 1", 1, None)
+    pair_max_reproj_px: float = _positive("length in px")
+    min_torso_support: float = _spec("a fraction in [0, 1]", 0.0, 1.0)
+    reach_tolerance_mm: float = _spec("a length in mm >= 0", 0.0, None)
     background_threshold: float = _positive("difference in grey levels")
     closing_kernel_px: int = _spec("a whole number in [1, 99]", 1, 99)
     roi_margin_mm: float = _spec("a length in mm >= 0", 0.0, None)
@@ -142,6 +150,12 @@ class TrackSettings:
     max_accel_rad_s2: float = _positive("angular acceleration in deg/s^2")
     collision_step_mm: float = _positive("length in mm")
     samples_per_segment: int = _spec("a whole number in [2, 10000]", 2, 10000)
+    temporal_tolerance_rad: float = _spec("an angle in degrees in [0, 90]", 0.0, math.pi / 2)
+    body_region_value: float = _spec("a value in [0, 1]", 0.0, 1.0)
+    plateau_tolerance: float = _spec("a similarity difference in [0, 1]", 0.0, 1.0)
+    match: Literal["soft", "binary"] = _spec("a matching method")
+    arm_radius_mm: float = _positive("length in mm")
+    prior_weight: float = _spec("a weight in [0, 1]", 0.0, 1.0)
 
 
 @dataclass(frozen=True)

@@ -34,12 +34,14 @@ calibration:
 
 segment:
   downsample: 8                  # blob labelling runs on the image shrunk by this factor (the paper uses 8)
+  min_cell_fill: 0.5             # a downsampled cell is skin when at least this fraction of its pixels are
   skin:                          # chromatic colours r = R/(R+G+B), g = G/(R+G+B)
-    r_min: 0.38
-    r_max: 0.62
-    g_min: 0.24
-    g_max: 0.37
+    r_min: 0.40                  # below 0.40 pale walls under a warm camera response pass as skin
+    r_max: 0.60
+    g_min: 0.25
+    g_max: 0.36
     min_intensity: 90            # R+G+B below this is too dark for chromaticity to mean anything
+    min_relative_intensity: 0.5  # centroids leave out pixels darker than this x the blob's median R+G+B (dark hair)
   head:                          # blob shape that can be a face, full-resolution px
     min_area_px: 400
     max_area_px: 40000
@@ -52,6 +54,10 @@ segment:
     min_fill: 0.35
   search_margin_px: 48           # search window half-size around the predicted centre, full-resolution px
   search_growth: 2.0             # the window grows by this factor after each miss, then falls back to the whole image
+  forget_after_misses: 4         # after this many misses in a row a blob's track starts afresh (whole-image search)
+  pair_max_reproj_px: 12.0       # a left/right blob pair is one object only if it triangulates within this many px
+  min_torso_support: 0.6         # a head needs this fraction of foreground where the body model puts the torso
+  reach_tolerance_mm: 50         # a hand may lie this far beyond upper_arm_mm + forearm_mm from the shoulder
   background_threshold: 28       # |frame - background| (grey levels, after brightness normalisation) above this is foreground
   closing_kernel_px: 7           # morphological closing of the silhouette, elliptic kernel size in px
   roi_margin_mm: 120             # the arm region of interest reaches this far beyond the arm's span
@@ -76,3 +82,9 @@ track:
   max_accel_deg_s2: 4000         # angular acceleration of each arm segment
   collision_step_mm: 20          # spacing of the points tested against torso and head
   samples_per_segment: 40        # points projected per arm segment when matching the silhouette
+  temporal_tolerance_deg: 6.0    # slack per frame on the speed/acceleration limits for noise in head and hand
+  body_region_value: 0.5         # score of a silhouette pixel inside the head/torso area (arm or body: unknown)
+  plateau_tolerance: 0.0         # similarities this close to the maximum count as its flat top (exhaustive peak)
+  match: soft                    # soft (arm pixels score by depth inside the silhouette) | binary (equation 13 as printed)
+  arm_radius_mm: 45              # sleeve radius for the soft match: the depth at which an arm pixel scores 1
+  prior_weight: 0.2              # weak pull of the objective towards the previous frame's alpha (0 = none)

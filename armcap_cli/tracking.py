@@ -1,0 +1,422 @@
+"""Track stage core: elbow candidates on a circle, constraints, analysis-by-synthesis matching.
+
+Per frame it takes the head and hand points (mm, world), the arm silhouettes of both cameras and
+the previous estimates, and returns a `FrameResult` plus the similarity curve over alpha with the
+reason each alpha was rejected (the paper's sections 3.3 and 4). Pure numpy; no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from armcap_cli import body, geometry
+from armcap_cli.config import Subject, TrackSettings
+from armcap_cli.rig import StereoRig
+
+# Per-frame statuses (the CSV's status words).
+OK = "ok"
+REACQUIRED = "reacquired"      # a pose, found only after relaxing the velocity/acceleration limits
+NO_HEAD = "no_head"
+NO_HAND = "no_hand"
+NO_LEGAL_POSE = "no_legal_pose"
+STATUSES = (OK, REACQUIRED, NO_HEAD, NO_HAND, NO_LEGAL_POSE)
+POSE_STATUSES = (OK, REACQUIRED)
+
+# Why an alpha was rejected (stored per alpha in the similarity artefact).
+LEGAL, KINEMATIC, COLLISION, SPEED, ACCEL, NOT_TESTED = range(6)
+REASONS = ("legal", "kinematic", "collision", "speed", "acceleration", "not_tested")
+
+# How long without an estimate before the temporal limits no longer mean anything.
+HISTORY_TIMEOUT_S = 0.5
+
+
+@dataclass(frozen=True)
+class Circle:
+    """Elbow candidates: E(alpha) = centre + radius (cos alpha e1 + sin alpha e2).
+
+    alpha = 0 is the paper's choice: the highest point (body Z = camera -y) in the plane of S, H
+    and the up axis. alpha turns right-handedly about S->H in camera (world) axes.
+    """
+
+    centre_mm: np.ndarray   # (3,)
+    radius_mm: float
+    e1: np.ndarray          # (3,) unit, towards alpha = 0
+    e2: np.ndarray          # (3,) unit, n x e1
+    stretched: bool         # |SH| was longer than the arm: straightened
+
+
+def elbow_circle(shoulder_mm: np.ndarray, hand_mm: np.ndarray, *, upper_arm_mm: float,
+                 forearm_mm: float) -> Circle | None:
+    """The circle of elbow positions about the shoulder-hand line, or None if no triangle exists.
+
+    Built from vectors, not the paper's equations 1-5, whose arcsin/arctan lose the quadrant when
+    the hand is above or behind the shoulder.
+    """
+    S = np.asarray(shoulder_mm, float)
+    H = np.asarray(hand_mm, float)
+    sh = H - S
+    d = float(np.linalg.norm(sh))
+    if d < 1e-6 or d <= abs(upper_arm_mm - forearm_mm):
+        return None
+    n = sh / d
+    stretched = d >= upper_arm_mm + forearm_mm
+    if stretched:
+        a, r = upper_arm_mm / (upper_arm_mm + forearm_mm) * d, 0.0
+    else:
+        a = (upper_arm_mm**2 - forearm_mm**2 + d * d) / (2.0 * d)
+        r = math.sqrt(max(upper_arm_mm**2 - a * a, 0.0))
+    up = geometry.UP_CAM
+    e1 = up - (up @ n) * n
+    if np.linalg.norm(e1) < 1e-6:
+        # S-H vertical: "highest" is undefined; use the body's forward axis (camera -z).
+        ref = np.array([0.0, 0.0, -1.0])
+        e1 = ref - (ref @ n) * n
+    e1 = e1 / np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    return Circle(S + a * n, r, e1, e2, stretched)
+
+
+def circle_points(circle: Circle, alpha_rad: np.ndarray) -> np.ndarray:
+    """Elbow positions (A, 3) for angles alpha (A,)."""
+    a = np.asarray(alpha_rad, float)[:, None]
+    return circle.centre_mm + circle.radius_mm * (np.cos(a) * circle.e1 + np.sin(a) * circle.e2)
+
+
+# ---------------------------------------------------------------------------- temporal state
+
+
+@dataclass(frozen=True)
+class History:
+    """The last estimated segment directions, for the velocity and acceleration limits."""
+
+    time_s: tuple[float, ...] = ()                 # up to two most recent estimate times
+    directions: tuple[np.ndarray, ...] = ()        # each (2, 3): upper arm, forearm unit vectors
+    alpha_rad: float = math.nan
+
+    def push(self, time_s: float, directions: np.ndarray, alpha_rad: float) -> History:
+        times = (self.time_s + (time_s,))[-2:]
+        dirs = (self.directions + (directions,))[-2:]
+        return History(times, dirs, alpha_rad)
+
+    def usable(self, time_s: float) -> History:
+        """Forget estimates too old to constrain this frame."""
+        keep = [i for i, t in enumerate(self.time_s) if time_s - t <= HISTORY_TIMEOUT_S]
+        if len(keep) == len(self.time_s):
+            return self
+        return History(tuple(self.time_s[i] for i in keep),
+                       tuple(self.directions[i] for i in keep),
+                       self.alpha_rad if keep else math.nan)
+
+
+def _rotate(v: np.ndarray, axis_angle: np.ndarray) -> np.ndarray:
+    return v @ geometry.rodrigues_to_matrix(axis_angle).T
+
+
+def temporal_reasons(directions: np.ndarray, time_s: float, history: History, *,
+                     max_speed_rad_s: float, max_accel_rad_s2: float, tolerance_rad: float
+                     ) -> np.ndarray:
+    """SPEED / ACCEL / LEGAL per candidate from its segment directions (A, 2, 3).
+
+    Limits are on the angle between segment directions (pole-free), with `tolerance_rad` of
+    slack per frame for the noise of the measured head and hand.
+    """
+    reason = np.full(directions.shape[0], LEGAL, np.uint8)
+    if not history.time_s:
+        return reason
+    t1, d1 = history.time_s[-1], history.directions[-1]
+    dt = max(time_s - t1, 1e-6)
+    moved = body.angle_between(directions, d1[None])          # (A, 2)
+    too_fast = (moved > max_speed_rad_s * dt + tolerance_rad).any(axis=1)
+    reason[too_fast] = SPEED
+    if len(history.time_s) == 2:
+        t0, d0 = history.time_s[0], history.directions[0]
+        dt0 = max(t1 - t0, 1e-6)
+        # Constant angular velocity from the last two estimates predicts this frame's direction;
+        # the deviation from it is the change of velocity over dt.
+        axis = np.cross(d0, d1)
+        norm = np.linalg.norm(axis, axis=-1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            omega = np.where(norm > 1e-12, axis / norm, 0.0) * body.angle_between(d0, d1)[:, None]
+        predicted = np.stack([_rotate(d1[s], omega[s] * dt / dt0) for s in range(2)])
+        deviation = body.angle_between(directions, predicted[None])
+        too_sudden = (deviation > max_accel_rad_s2 * dt * dt + tolerance_rad).any(axis=1)
+        reason[too_sudden & (reason == LEGAL)] = ACCEL
+    return reason
+
+
+# ---------------------------------------------------------------------------- matching
+
+
+def arm_samples(shoulder_mm: np.ndarray, elbows_mm: np.ndarray, hand_mm: np.ndarray,
+                n_per_segment: int) -> np.ndarray:
+    """Points (A, 2n, 3) along S->E and E->H for each candidate elbow (equation 12)."""
+    t = (np.arange(n_per_segment) + 0.5) / n_per_segment
+    S = np.asarray(shoulder_mm, float)
+    H = np.asarray(hand_mm, float)
+    E = np.asarray(elbows_mm, float)[:, None, :]
+    upper = S + t[None, :, None] * (E - S)
+    fore = E + t[None, :, None] * (H - E)
+    return np.concatenate([upper, fore], axis=1)
+
+
+def silhouette_values(silhouette: np.ndarray, *, body_value: float, soft_radius_px: float
+                      ) -> np.ndarray:
+    """Per-pixel match value (H, W) float32 for a silhouette label image.
+
+    0 background, 1 arm, 2 head/torso area (scores `body_value`: the arm may be in front of
+    the body or not). With `soft_radius_px` > 0 an arm pixel scores min(1, d / radius), d its
+    distance to the background, so that a line along the middle of a thick sleeve beats one
+    that grazes its edge (equation 13's binary AND has a flat top as wide as the sleeve).
+    """
+    fg = silhouette > 0
+    values = np.where(silhouette == 2, np.float32(body_value), fg.astype(np.float32))
+    if soft_radius_px > 0 and fg.any():
+        dist = _distance_to_background(fg)
+        arm = silhouette == 1
+        values[arm] = np.minimum(dist[arm] / np.float32(soft_radius_px), 1.0)
+    return values
+
+
+def _distance_to_background(fg: np.ndarray) -> np.ndarray:
+    import cv2  # only the distance transform; the rest of the core is numpy
+    return cv2.distanceTransform(fg.astype(np.uint8), cv2.DIST_L2, 3)
+
+
+def silhouette_similarity(points_px: np.ndarray, values: np.ndarray, *, width_px: int
+                          ) -> np.ndarray:
+    """Equation 13: the mean silhouette value under the synthesised arm, per candidate (A,).
+
+    `points_px` (A, N, 2) are projected samples in order along the arm; a width above 1 adds
+    samples across the arm's image direction. `values` (H, W) from `silhouette_values`.
+    """
+    h, w = values.shape
+    pts = points_px
+    if width_px > 1:
+        tangent = np.gradient(pts, axis=1)
+        normal = np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)
+        normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-9)
+        offsets = np.arange(width_px) - (width_px - 1) / 2.0
+        pts = (pts[:, :, None, :] + offsets[None, None, :, None] * normal[:, :, None, :]
+               ).reshape(pts.shape[0], -1, 2)
+    u = np.rint(pts[..., 0])
+    v = np.rint(pts[..., 1])
+    inside = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    ui = np.where(inside, u, 0).astype(np.int64)
+    vi = np.where(inside, v, 0).astype(np.int64)
+    return np.where(inside, values[vi, ui], 0.0).mean(axis=1)
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Contiguous True runs of a circular mask as (start, length), wrapping at the end."""
+    n = len(mask)
+    if mask.all():
+        return [(0, n)]
+    if not mask.any():
+        return []
+    start = int(np.argmin(mask))  # begin at a False so no run is split by the wrap
+    rolled = np.roll(mask, -start)
+    runs, k = [], 0
+    while k < n:
+        if rolled[k]:
+            j = k
+            while j < n and rolled[j]:
+                j += 1
+            runs.append(((k + start) % n, j - k))
+            k = j
+        else:
+            k += 1
+    return runs
+
+
+def _refine(score: np.ndarray, legal: np.ndarray, i: int) -> float:
+    """Sub-step offset of a peak at i by a parabola through its legal neighbours."""
+    n = len(score)
+    lo, hi = (i - 1) % n, (i + 1) % n
+    if not (legal[lo] and legal[hi]):
+        return 0.0
+    a, b, c = score[lo], score[i], score[hi]
+    denom = a - 2.0 * b + c
+    if denom >= -1e-12:
+        return 0.0
+    return float(np.clip(0.5 * (a - c) / denom, -0.5, 0.5))
+
+
+def find_peak(score: np.ndarray, legal: np.ndarray, *, method: str, plateau: float
+              ) -> tuple[int, float]:
+    """Index of the chosen alpha on the grid and a sub-step offset in grid steps.
+
+    exhaustive: the global maximum over the legal grid; where the top is flat (within
+    `plateau`), the middle of the flat run that holds the maximum.
+    slope: the paper's climb, from the middle of the largest legal arc uphill to a local peak.
+    """
+    n = len(score)
+    if method == "slope":
+        runs = _runs(legal)
+        start, length = max(runs, key=lambda r: r[1])
+        i = (start + length // 2) % n
+        while True:
+            nbrs = [j % n for j in (i - 1, i + 1) if legal[j % n]]
+            best = max(nbrs, key=lambda j: score[j], default=i)
+            if score[best] <= score[i]:
+                break
+            i = best
+        return i, _refine(score, legal, i)
+    masked = np.where(legal, score, -np.inf)
+    i = int(np.argmax(masked))
+    top = legal & (score >= score[i] - plateau)
+    for start, length in _runs(top):
+        if (i - start) % n < length:
+            i = (start + length // 2) % n
+            break
+    return i, _refine(score, legal, i) if plateau <= 0 else 0.0
+
+
+# ---------------------------------------------------------------------------- one frame
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    frame: int
+    time_s: float
+    status: str
+    head_mm: np.ndarray       # (3,) NaN where not observed
+    shoulder_mm: np.ndarray   # (3,)
+    elbow_mm: np.ndarray      # (3,)
+    hand_mm: np.ndarray       # (3,)
+    angles_rad: np.ndarray    # (4,) theta_s, phi_s, theta_e, phi_e
+    alpha_rad: float
+    similarity: float         # equation 13 at the chosen alpha, in [0, 1]
+    note: str = ""            # e.g. "stretched", "relaxed speed"
+
+
+@dataclass(frozen=True)
+class Curve:
+    """Similarity over the alpha grid and why each alpha was rejected (LEGAL = kept)."""
+
+    similarity: np.ndarray    # (A,) float32, NaN where not scored
+    reason: np.ndarray        # (A,) uint8
+    circle: Circle | None = field(default=None, compare=False)
+
+
+def alpha_grid(step_rad: float) -> np.ndarray:
+    n = max(int(round(2 * np.pi / step_rad)), 4)
+    return -np.pi + np.arange(n) * (2 * np.pi / n)
+
+
+def _nan3() -> np.ndarray:
+    return np.full(3, np.nan)
+
+
+def _empty(frame: int, time_s: float, status: str, head: np.ndarray, shoulder: np.ndarray,
+           hand: np.ndarray, n_alpha: int, note: str = "",
+           reason: int = NOT_TESTED) -> tuple[FrameResult, Curve]:
+    return (FrameResult(frame, time_s, status, head, shoulder, _nan3(), hand, np.full(4, np.nan),
+                        math.nan, math.nan, note),
+            Curve(np.full(n_alpha, np.nan, np.float32), np.full(n_alpha, reason, np.uint8)))
+
+
+def track_frame(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndarray,
+                silhouettes: dict[str, np.ndarray], rig: StereoRig, subject: Subject,
+                settings: TrackSettings, history: History) -> tuple[FrameResult, Curve, History]:
+    """Estimate the arm pose of one frame.
+
+    Parameters
+    ----------
+    head_mm, hand_mm : (3,) float64
+        Triangulated head point and hand centre, world (left camera) frame; NaN if not found.
+    silhouettes : {"left"|"right": (H, W) uint8}
+        Arm silhouettes (0 background, 1 arm, 2 head/torso area) of the cameras to match in.
+    history : History
+        Earlier estimates, for the velocity and acceleration limits.
+
+    Returns
+    -------
+    The frame's result, its similarity curve, and the history for the next frame.
+    """
+    alphas = alpha_grid(settings.alpha_step_rad)
+    n_alpha = len(alphas)
+    head = np.asarray(head_mm, float)
+    hand = np.asarray(hand_mm, float)
+    history = history.usable(time_s)
+    if not np.all(np.isfinite(head)):
+        return (*_empty(frame, time_s, NO_HEAD, _nan3(), _nan3(),
+                        hand if np.all(np.isfinite(hand)) else _nan3(), n_alpha), history)
+    shoulder = body.shoulder_from_head(head, subject)
+    if not np.all(np.isfinite(hand)):
+        return (*_empty(frame, time_s, NO_HAND, head, shoulder, _nan3(), n_alpha), history)
+    circle = elbow_circle(shoulder, hand, upper_arm_mm=subject.upper_arm_mm,
+                          forearm_mm=subject.forearm_mm)
+    if circle is None:
+        result, curve = _empty(frame, time_s, NO_LEGAL_POSE, head, shoulder, hand, n_alpha,
+                               "hand too close to the shoulder for the arm", KINEMATIC)
+        return result, curve, history
+    elbows = circle_points(circle, alphas)
+    S = np.broadcast_to(shoulder, elbows.shape)
+    Hh = np.broadcast_to(hand, elbows.shape)
+    angles = body.joints_to_angles(S, elbows, Hh)
+    reason = np.full(n_alpha, LEGAL, np.uint8)
+    reason[~body.within_limits(angles, settings.limits)] = KINEMATIC
+    collide = body.arm_collides(S, elbows, Hh, head, subject, step_mm=settings.collision_step_mm)
+    reason[(reason == LEGAL) & collide] = COLLISION
+    directions = body.segment_directions(S, elbows, Hh)
+    temporal = temporal_reasons(directions, time_s, history,
+                                max_speed_rad_s=settings.max_speed_rad_s,
+                                max_accel_rad_s2=settings.max_accel_rad_s2,
+                                tolerance_rad=settings.temporal_tolerance_rad)
+    static_ok = reason == LEGAL
+    reason[static_ok] = temporal[static_ok]
+    status, note = OK, "stretched" if circle.stretched else ""
+    legal = reason == LEGAL
+    if not legal.any() and static_ok.any():
+        # Lost the thread (a bad estimate or a gap): relax the temporal limits and re-acquire.
+        no_accel = static_ok & (temporal != SPEED)
+        legal = no_accel if no_accel.any() else static_ok
+        status = REACQUIRED
+        note = "relaxed acceleration" if no_accel.any() else "relaxed speed and acceleration"
+    score = np.full(n_alpha, np.nan, np.float32)
+    if not legal.any():
+        result, _ = _empty(frame, time_s, NO_LEGAL_POSE, head, shoulder, hand, n_alpha,
+                           "no alpha passes the kinematic and collision constraints")
+        return result, Curve(score, reason, circle), history
+    # Score every alpha that passes the static constraints, for plots; choose among the legal.
+    scored = static_ok if static_ok.any() else legal
+    samples = arm_samples(shoulder, elbows[scored], hand, settings.samples_per_segment)
+    cams = ("left", "right") if settings.cameras == "both" else (settings.cameras,)
+    total = np.zeros(int(scored.sum()))
+    for cam in cams:
+        camera = rig.camera(cam)
+        depth_mm = geometry.to_camera(hand, camera.R_cam_from_world, camera.t_cam_from_world_mm)[2]
+        soft = settings.arm_radius_mm * camera.K[0, 0] / max(depth_mm, 1.0) \
+            if settings.match == "soft" else 0.0
+        values = silhouette_values(silhouettes[cam], body_value=settings.body_region_value,
+                                   soft_radius_px=soft)
+        total += silhouette_similarity(camera.project(samples), values,
+                                       width_px=settings.arm_width_px)
+    score[scored] = total / len(cams)
+    objective = np.where(np.isfinite(score), score, -np.inf)
+    if math.isfinite(history.alpha_rad) and settings.prior_weight > 0:
+        # A weak pull towards the last alpha: decides between equally good matches (an arm in
+        # front of the torso) without overruling a clearly better one.
+        objective = objective - settings.prior_weight * 0.5 * (1 - np.cos(alphas -
+                                                                          history.alpha_rad))
+    i, offset = find_peak(objective, legal, method=settings.peak,
+                          plateau=settings.plateau_tolerance)
+    alpha = float(body.wrap_angle(alphas[i] + offset * (2 * np.pi / n_alpha)))
+    elbow = circle_points(circle, np.array([alpha]))[0]
+    result = FrameResult(frame, time_s, status, head, shoulder, elbow, hand,
+                         body.joints_to_angles(shoulder, elbow, hand), alpha, float(score[i]),
+                         note)
+    new_history = history.push(time_s, body.segment_directions(shoulder, elbow, hand), alpha)
+    return result, Curve(score, reason, circle), new_history
+
+
+def naive_elbow(shoulder_mm: np.ndarray, hand_mm: np.ndarray, *, upper_arm_mm: float,
+                forearm_mm: float) -> np.ndarray:
+    """The elbow at alpha = 0 (no silhouette cue), NaN where no circle exists."""
+    circle = elbow_circle(shoulder_mm, hand_mm, upper_arm_mm=upper_arm_mm, forearm_mm=forearm_mm)
+    if circle is None:
+        return _nan3()
+    return circle_points(circle, np.array([0.0]))[0]
