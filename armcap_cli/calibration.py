@@ -429,10 +429,10 @@ def _drop_reason(error_px: float, median_px: float, threshold_px: float, drop_fa
 def _too_few(n_usable: int, n_pairs: int, found_left: int, found_right: int, min_views: int,
              where: str, board: Board, stage: str) -> CalibrationError:
     return CalibrationError(
-        f"{where}: only {n_usable} of {n_pairs} view pairs are usable {stage} (the {board.label} "
-        f"board was found in {found_left} left and {found_right} right views); calibration "
-        f"needs at least calibration.min_views = {min_views}: add views with the whole board "
-        "visible to both cameras, or lower calibration.min_views")
+        f"{where}: only {n_usable} of {n_pairs} view pairs {stage} (the {board.label} board was "
+        f"found in {found_left} left and {found_right} right views); calibration needs "
+        f"calibration.min_views = {min_views} pairs: add views with the whole board visible to "
+        "both cameras, or lower calibration.min_views")
 
 
 def calibrate(names: Sequence[str], left: Sequence[Detection], right: Sequence[Detection],
@@ -483,7 +483,7 @@ def calibrate(names: Sequence[str], left: Sequence[Detection], right: Sequence[D
     pairs = [k for k in range(n) if status[names[k]] == USED]
     if len(pairs) < min_views:
         raise _too_few(len(pairs), n, found_left, found_right, min_views, where, board,
-                       "(board found in both images)")
+                       "show the board in both images")
 
     # Right orderings follow the left ones, pair by pair.
     corners_left = {k: left[k].corners_px for k in range(n) if left[k].found}
@@ -515,7 +515,7 @@ def calibrate(names: Sequence[str], left: Sequence[Detection], right: Sequence[D
     pairs = [k for k in pairs if status[names[k]] == USED]
     if len(pairs) < min_views:
         raise _too_few(len(pairs), n, found_left, found_right, min_views, where, board,
-                       "after dropping outlier views")
+                       "are left after dropping outlier views")
     intr_l = (mono["left"].K, mono["left"].dist)
     intr_r = (mono["right"].K, mono["right"].dist)
     while True:

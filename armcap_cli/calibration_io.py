@@ -331,8 +331,8 @@ def no_board_error(where: str, board: Board, n_pairs: int,
     if best and best[1] > 0:
         (c, r), count = best
         msg += (f"; a {c}x{r} board was found in {count} of {2 * n_pairs} images — check {key} "
-                f"(inner corners, not squares: a board of {board.inner_corners[0] + 1}x"
-                f"{board.inner_corners[1] + 1} squares has {board.label} inner corners)")
+                f"(inner corners, not squares: a board of {c + 1}x{r + 1} squares has {c}x{r} "
+                "inner corners)")
     else:
         msg += (f"; check {key} (inner corners, not squares) and that the whole board is in "
                 "view, sharp and evenly lit")

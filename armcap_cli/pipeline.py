@@ -86,7 +86,7 @@ def run_calibrate(session_path: Path | None, *, out: Path | None = None,
     `calibration/*.png` and `config.used.yaml` into the output folder, each atomically and
     only once everything has been computed. Returns the summary table and a final line.
     """
-    from armcap_cli import calibration, calibration_io
+    from armcap_cli import calibration, calibration_io, calibration_report
     from armcap_cli.errors import ConfigError
 
     loose = session_path is None
@@ -128,9 +128,13 @@ def run_calibrate(session_path: Path | None, *, out: Path | None = None,
         [name for name, _, _ in pairs], dets_left, dets_right, the_board,
         min_views=cal.min_views, drop_factor=cal.drop_factor, drop_min_px=cal.drop_min_px,
         joint_refinement=cal.joint_refinement, warn_rms_px=cal.warn_rms_px, where=where)
+    # Everything is computed before the first write, so a fault leaves `out` as it was.
     files = calibration_io.render_outputs(result, pairs, dets_left, dets_right,
                                           drop_factor=cal.drop_factor,
                                           drop_min_px=cal.drop_min_px)
+    toml_text = calibration_io.calibration_toml(result)
+    yaml_text = calibration_io.calibration_yaml(result)
+    table = calibration_report.summary_table(result, where)
     outputs.remove_stale_temps(out_dir)
     stale = out_dir / "calibration" / "views"
     for old in (stale.glob("*.*") if stale.is_dir() else ()):
@@ -138,13 +142,11 @@ def run_calibrate(session_path: Path | None, *, out: Path | None = None,
             old.unlink()
     for rel, data in files.items():
         outputs.write_bytes(out_dir / rel, data)
-    outputs.write_text(yaml_path.with_suffix(".toml"), calibration_io.calibration_toml(result))
+    outputs.write_text(yaml_path.with_suffix(".toml"), toml_text)
     write_config_used(out_dir, resolved)
-    outputs.write_text(yaml_path, calibration_io.calibration_yaml(result))
-    from armcap_cli.calibration_report import summary_table
-
+    outputs.write_text(yaml_path, yaml_text)  # last: its presence means a complete run
     rig = result.rig
-    return (summary_table(result, where) + f"\ncalibrated: {len(result.used_names)} of "
+    return (table + f"\ncalibrated: {len(result.used_names)} of "
             f"{len(pairs)} pairs used, stereo RMS {rig.rms_px:.3f} px, baseline "
             f"{rig.baseline_mm:.4g} {the_board.length_unit} -> {yaml_path}")
 

@@ -209,10 +209,10 @@ def test_views_not_found_in_one_camera_are_skipped_and_too_few_is_an_error(scene
     with pytest.raises(CalibrationError) as err:
         cal.calibrate(names(14), dl, dr, BOARD, min_views=14, where="calibration/")
     assert str(err.value) == (
-        "calibration/: only 13 of 14 view pairs are usable (board found in both images) (the "
-        "9x6 board was found in 14 left and 13 right views); calibration needs at least "
-        "calibration.min_views = 14: add views with the whole board visible to both cameras, "
-        "or lower calibration.min_views")
+        "calibration/: only 13 of 14 view pairs show the board in both images (the 9x6 board "
+        "was found in 14 left and 13 right views); calibration needs calibration.min_views = 14 "
+        "pairs: add views with the whole board visible to both cameras, or lower "
+        "calibration.min_views")
 
 
 def test_swapped_cameras_warn(scene) -> None:
