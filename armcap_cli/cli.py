@@ -103,6 +103,40 @@ def calibrate(g: Globals, session: Path | None, out: Path | None, left: str | No
 
 
 @main.command()
+@click.argument("session", type=click.Path(path_type=Path))
+@click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path),
+              help="Output folder holding calibration.yaml [default: SESSION/armcap/].")
+@click.option("--debug-frame", type=click.IntRange(min=0), metavar="N",
+              help="Also write segment/debug_N.png: skin mask, blobs, silhouette of frame N.")
+@click.pass_obj
+@_reports_errors
+def segment(g: Globals, session: Path, out: Path | None, debug_frame: int | None) -> None:
+    """Find head and hand skin blobs and the arm silhouette in every frame -> segment/."""
+    from armcap_cli import pipeline
+
+    summary = pipeline.run_segment(session, out=out, config_file=g.config_file,
+                                   overrides=g.overrides, quiet=g.quiet, debug_frame=debug_frame)
+    if not g.quiet:
+        click.echo(summary)
+
+
+@main.command()
+@click.argument("session", type=click.Path(path_type=Path))
+@click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path),
+              help="Output folder holding calibration.yaml [default: SESSION/armcap/].")
+@click.pass_obj
+@_reports_errors
+def triangulate(g: Globals, session: Path, out: Path | None) -> None:
+    """Triangulate head and hand of every frame -> points3d.csv (mm, left camera frame)."""
+    from armcap_cli import pipeline
+
+    summary = pipeline.run_triangulate(session, out=out, config_file=g.config_file,
+                                       overrides=g.overrides, quiet=g.quiet)
+    if not g.quiet:
+        click.echo(summary)
+
+
+@main.command()
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--seed", type=int, required=True, help="Random seed: same seed, same bytes.")
 @click.option("--frames", type=click.IntRange(min=1), default=120, show_default=True,
@@ -123,6 +157,43 @@ def synth(g: Globals, out: Path, seed: int, frames: int, variant: str, image_for
                                  image_format=image_format, force=force, quiet=g.quiet)
     if not g.quiet:
         click.echo(summary)
+
+
+@main.command()
+@click.argument("sessions", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path),
+              help="Output folder (default SESSION/armcap/; with several sessions, "
+                   "OUT/<session name>/).")
+@click.option("--force", is_flag=True, help="Redo every stage, even those up to date.")
+@click.option("--evaluate", "do_evaluate", is_flag=True,
+              help="Compare with SESSION/ground_truth.csv when it exists.")
+@click.pass_obj
+@_reports_errors
+def track(g: Globals, sessions: tuple[Path, ...], out: Path | None, force: bool,
+          do_evaluate: bool) -> None:
+    """Track the left arm: runs missing or stale stages, writes trajectory.csv."""
+    from armcap_cli import pipeline
+
+    lines, failed = pipeline.run_track(
+        sessions, out=out, force=force, evaluate=do_evaluate, config_file=g.config_file,
+        overrides=g.overrides, quiet=g.quiet,
+        report_error=lambda msg: click.echo(f"Error: {msg}", err=True))
+    if not g.quiet:
+        click.echo("\n".join(lines))
+    if failed:
+        raise click.ClickException(f"{failed} of {len(sessions)} sessions failed (see above)")
+
+
+@main.command()
+@click.argument("trajectory", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("ground_truth", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
+@_reports_errors
+def evaluate(trajectory: Path, ground_truth: Path, as_json: bool) -> None:
+    """Joint errors (mm) and angle errors (deg) of a trajectory against ground truth."""
+    from armcap_cli import pipeline
+
+    click.echo(pipeline.run_evaluate(trajectory, ground_truth, as_json=as_json))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -151,6 +151,145 @@ def run_calibrate(session_path: Path | None, *, out: Path | None = None,
             f"{rig.baseline_mm:.4g} {the_board.length_unit} -> {yaml_path}")
 
 
+# ---------------------------------------------------------------------------- segment, triangulate
+
+
+def _stage_inputs(session_path: Path, out: Path | None, config_file: Path | None,
+                  overrides: Iterable[str], rig):
+    """Session, settings, frames, output folder and rig of the segment/triangulate stages."""
+    from armcap_cli.errors import CalibrationError
+    from armcap_cli.rig import read_rig
+
+    session = open_session(session_path)
+    resolved = resolve_config(session, config_file=config_file, overrides=overrides)
+    source = frame_source(session)
+    out_dir = Path(out) if out is not None else session.default_out
+    if rig is None:
+        rig = read_rig(out_dir / "calibration.yaml")
+    if tuple(rig.image_size_px) != tuple(source.image_size_px):
+        w, h = source.image_size_px
+        raise CalibrationError(f"{out_dir / 'calibration.yaml'}: calibrated for "
+                               f"{rig.image_size_px[0]}x{rig.image_size_px[1]} px but the "
+                               f"frames are {w}x{h}; calibrate with views of this camera setup")
+    return session, resolved, source, out_dir, rig
+
+
+def _commonest(counts: dict[str, int], ok: str) -> str:
+    bad = {k: v for k, v in counts.items() if k != ok and v}
+    if not bad:
+        return "none"
+    word = max(bad, key=bad.get)
+    return f"{word} ({bad[word]})"
+
+
+def run_segment(session_path: Path, *, out: Path | None = None, config_file: Path | None = None,
+                overrides: Iterable[str] = (), quiet: bool = False, rig=None,
+                debug_frame: int | None = None) -> str:
+    """Segment every frame: `<out>/segment/blobs.csv` and `<out>/segment/silhouettes.bin`.
+
+    Head and hand are identified in both views and triangulated inside this stage (the head's
+    3-D point places the body model for the silhouette's ROI and head/torso area). `rig`
+    replaces `<out>/calibration.yaml` (tests). With `debug_frame`, also writes
+    `<out>/segment/debug_<frame>.png`. Frames are streamed; outputs appear atomically.
+    """
+    from armcap_cli import segmentation as seg_mod
+    from armcap_cli.errors import SessionLayoutError
+    from armcap_cli.session import read_background
+    from armcap_cli.silhouettes import SilhouetteWriter
+
+    session, resolved, source, out_dir, rig = _stage_inputs(session_path, out, config_file,
+                                                            overrides, rig)
+    s = resolved.settings
+    if debug_frame is not None and not 0 <= debug_frame < len(source):
+        raise SessionLayoutError(f"--debug-frame {debug_frame}: the session has {len(source)} "
+                                 f"frames (0..{len(source) - 1})")
+    backgrounds = tuple(seg_mod.prepare_background(b, s.segment.skin)
+                        for b in read_background(session, source.image_size_px))
+    seg_dir = out_dir / "segment"
+    outputs.remove_stale_temps(seg_dir)
+    counts: dict[str, int] = {}
+    state = seg_mod.SegmentState()
+    debug_path = None
+    with outputs.atomic_path(seg_dir / "blobs.csv") as tmp_csv, \
+            open(tmp_csv, "w", encoding="utf-8", newline="") as csv_file, \
+            SilhouetteWriter(seg_dir / "silhouettes.bin", source.image_size_px) as sil:
+        csv_file.write(",".join(seg_mod.BLOBS_COLUMNS) + "\n")
+        for pair in progress(source, total=len(source), desc="segment", quiet=quiet):
+            frames = (pair.left_bgr, pair.right_bgr)
+            result, state = seg_mod.segment_frame(pair.index, frames, backgrounds, rig, state,
+                                                  settings=s.segment, subject=s.subject)
+            for cam, view, mask in zip(seg_mod.CAMERAS, result.views, result.silhouettes,
+                                       strict=True):
+                csv_file.write(seg_mod.blobs_csv_line(pair.index, cam, view))
+                sil.add(pair.index, cam, mask)
+            word = _frame_word(result.views)
+            counts[word] = counts.get(word, 0) + 1
+            if pair.index == debug_frame:
+                debug_path = outputs.write_image(
+                    seg_dir / f"debug_{pair.index:06d}.png",
+                    seg_mod.debug_picture(frames, result, settings=s.segment))
+    write_config_used(out_dir, resolved)
+    n = len(source)
+    line = (f"segmented: {counts.get('ok', 0)} of {n} frames with head and hand in both views, "
+            f"commonest failure {_commonest(counts, 'ok')} -> {seg_dir}/")
+    return line + (f"\ndebug picture: {debug_path}" if debug_path else "")
+
+
+def _frame_word(views) -> str:
+    words = [v.status for v in views]
+    for word in ("no_head", "no_hand"):
+        if word in words:
+            return word
+    return "ok"
+
+
+def run_triangulate(session_path: Path, *, out: Path | None = None,
+                    config_file: Path | None = None, overrides: Iterable[str] = (),
+                    quiet: bool = False, rig=None) -> str:
+    """Triangulate head and hand of every frame: `<out>/points3d.csv` (mm, left camera frame).
+
+    Reads `<out>/segment/blobs.csv`, running `run_segment` first when it is missing.
+    """
+    import numpy as np
+
+    from armcap_cli import segmentation as seg_mod
+    from armcap_cli import triangulation as tri_mod
+
+    session, resolved, source, out_dir, rig = _stage_inputs(session_path, out, config_file,
+                                                            overrides, rig)
+    t = resolved.settings.triangulate
+    blobs_csv = out_dir / "segment" / "blobs.csv"
+    prefix = ""
+    if not blobs_csv.exists():
+        prefix = run_segment(session_path, out=out_dir, config_file=config_file,
+                             overrides=overrides, quiet=quiet, rig=rig) + "\n"
+    counts: dict[str, int] = {}
+    errors: list[float] = []
+    with open(blobs_csv, encoding="utf-8") as lines, \
+            outputs.atomic_path(out_dir / "points3d.csv") as tmp, \
+            open(tmp, "w", encoding="utf-8", newline="") as csv_file:
+        csv_file.write(tri_mod.points3d_rows_text([], header=True))
+        rows = seg_mod.parse_blobs_rows(lines, str(blobs_csv))
+        for frame, left, right in progress(rows, total=len(source), desc="triangulate",
+                                           quiet=quiet):
+            tri = tri_mod.triangulate(np.array([left.head_px, left.hand_px]),
+                                      np.array([right.head_px, right.hand_px]), rig,
+                                      refine=t.refine)
+            (head, hand), (e_head, e_hand) = tri.points_mm, tri.reproj_px
+            status = tri_mod.frame_status(bool(np.isfinite(e_head)), bool(np.isfinite(e_hand)),
+                                          e_head, e_hand, max_reproj_px=t.max_reproj_px)
+            counts[status] = counts.get(status, 0) + 1
+            errors.extend(e for e in (e_head, e_hand) if np.isfinite(e))
+            csv_file.write(tri_mod.points3d_rows_text(
+                [(frame, head, e_head, hand, e_hand, status)], header=False))
+    write_config_used(out_dir, resolved)
+    n = sum(counts.values())
+    med = f"{np.median(errors):.2f} px" if errors else "n/a"
+    return prefix + (f"triangulated: {counts.get('ok', 0)} of {n} frames ok, commonest failure "
+                     f"{_commonest(counts, 'ok')}, median reprojection error {med} -> "
+                     f"{out_dir / 'points3d.csv'}")
+
+
 # ---------------------------------------------------------------------------- synth
 
 
@@ -163,3 +302,158 @@ def run_synth(out: Path, *, seed: int, frames: int, variant: str, image_format: 
                                       image_format=image_format, force=force,
                                       progress=lambda it, total, desc: progress(
                                           it, total=total, desc=desc, quiet=quiet))
+
+
+# ---------------------------------------------------------------------------- track
+
+
+def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, *, quiet: bool) -> str:
+    """The tracker over every frame of points3d.csv: trajectory.csv, similarity/, track_log.csv."""
+    import csv
+    from collections import Counter
+
+    from armcap_cli import tracking, triangulation
+    from armcap_cli.rig import read_rig
+    from armcap_cli.silhouettes import SilhouetteReader
+    from armcap_cli.similarity_store import SimilarityWriter
+    from armcap_cli.trajectory import result_row, trajectory_writer
+
+    s = resolved.settings
+    rig = read_rig(out_dir / "calibration.yaml")
+    points = triangulation.read_points3d(out_dir / "points3d.csv",
+                                         max_reproj_px=s.triangulate.max_reproj_px)
+    silhouettes = SilhouetteReader(out_dir / "segment" / "silhouettes.bin")
+    cams = ("left", "right") if s.track.cameras == "both" else (s.track.cameras,)
+    alphas = tracking.alpha_grid(s.track.alpha_step_rad)
+    curves = SimilarityWriter(out_dir / "similarity", len(points), alphas)
+    counts: Counter[str] = Counter()
+    history = tracking.History()
+    try:
+        with trajectory_writer(out_dir / "trajectory.csv") as rows, \
+                outputs.atomic_path(out_dir / "track_log.csv") as log_tmp, \
+                open(log_tmp, "w", newline="", encoding="utf-8") as log_file:
+            log = csv.writer(log_file, lineterminator="\n")
+            log.writerow(["frame", "status", "note", *(f"n_{r}" for r in tracking.REASONS)])
+            for i in progress(range(len(points)), total=len(points), desc="track", quiet=quiet):
+                frame = int(points.frames[i])
+                masks = {c: silhouettes.mask(frame, c) for c in cams}
+                result, curve, history = tracking.track_frame(
+                    frame, frame / s.fps, points.head_mm[i], points.hand_mm[i], masks, rig,
+                    s.subject, s.track, history)
+                rows.writerow(result_row(result))
+                curves.write(i, curve)
+                counts[result.status] += 1
+                tally = [int((curve.reason == k).sum()) for k in range(len(tracking.REASONS))]
+                log.writerow([frame, result.status, result.note, *tally])
+        curves.commit()
+    except BaseException:
+        curves.abort()
+        raise
+    n = len(points)
+    rms = "n/a" if rig.rms_px != rig.rms_px else f"{rig.rms_px:.3f} px"
+    return (f"tracked: {counts[tracking.OK]} of {n} frames ok, commonest failure "
+            f"{_commonest(dict(counts), tracking.OK)}, calibration RMS {rms} -> "
+            f"{out_dir / 'trajectory.csv'}")
+
+
+def _stage(out_dir: Path, name: str, key: str, artefacts: list[Path], force: bool, run) -> str:
+    from armcap_cli import manifest
+
+    if not force and manifest.is_fresh(out_dir, name, key, artefacts):
+        return ""
+    manifest.forget(out_dir, name)
+    line = run()
+    manifest.record(out_dir, name, key)
+    return line
+
+
+def track_session(session_path: Path, *, out: Path | None = None, force: bool = False,
+                  evaluate: bool = False, config_file: Path | None = None,
+                  overrides: Iterable[str] = (), quiet: bool = False) -> str:
+    """Run calibrate, segment, triangulate where stale or missing, then track one session."""
+    from armcap_cli import manifest
+
+    session = open_session(session_path)
+    resolved = resolve_config(session, config_file=config_file, overrides=overrides)
+    out_dir = Path(out) if out is not None else session.default_out
+    out_dir.mkdir(parents=True, exist_ok=True)
+    root = session.root
+    calibration_yaml = out_dir / "calibration.yaml"
+    kw = dict(out=out_dir, config_file=config_file, overrides=overrides, quiet=quiet)
+    lines = []
+    if session.calibration_dir.is_dir() or not calibration_yaml.exists():
+        key = manifest.stage_key([session.calibration_dir], resolved.section(
+            "checkerboard", "calibration"), root=root)
+        lines.append(_stage(out_dir, "calibrate", key, [calibration_yaml], force,
+                            lambda: run_calibrate(session.root, **kw).splitlines()[-1]))
+    seg = out_dir / "segment"
+    key = manifest.stage_key([session.frames_dir, root / "background", calibration_yaml],
+                             resolved.section("segment", "subject"), root=root)
+    lines.append(_stage(out_dir, "segment", key, [seg / "blobs.csv", seg / "silhouettes.bin"],
+                        force, lambda: run_segment(session.root, **kw)))
+    key = manifest.stage_key([seg / "blobs.csv", calibration_yaml],
+                             resolved.section("triangulate"), root=root)
+    lines.append(_stage(out_dir, "triangulate", key, [out_dir / "points3d.csv"], force,
+                        lambda: run_triangulate(session.root, **kw)))
+    key = manifest.stage_key([out_dir / "points3d.csv", seg / "silhouettes.bin",
+                              calibration_yaml],
+                             resolved.section("fps", "subject", "triangulate", "track"), root=root)
+    track_line = _stage(out_dir, "track", key, [out_dir / "trajectory.csv"], force,
+                        lambda: _track_stage(out_dir, resolved, quiet=quiet))
+    write_config_used(out_dir, resolved)
+    lines.append(track_line or f"tracked: up to date -> {out_dir / 'trajectory.csv'}")
+    if evaluate:
+        if session.ground_truth_csv.exists():
+            lines.append(run_evaluate(out_dir / "trajectory.csv", session.ground_truth_csv,
+                                      json_out=out_dir / "evaluation.json"))
+        else:
+            lines.append(f"evaluate: {session.ground_truth_csv} not found; nothing to compare")
+    return "\n".join(line for line in lines if line)
+
+
+def run_track(sessions: Iterable[Path], *, out: Path | None = None, force: bool = False,
+              evaluate: bool = False, config_file: Path | None = None,
+              overrides: Iterable[str] = (), quiet: bool = False,
+              report_error=None) -> tuple[list[str], int]:
+    """Track several sessions one after another; a failing one does not stop the rest.
+
+    With `out` and more than one session, each writes to `out/<session name>/`. Returns the
+    summary lines and the number of sessions that failed (each reported via `report_error`).
+    """
+    from armcap_cli.errors import ArmcapError
+
+    sessions = list(sessions)
+    lines, failed = [], 0
+    for path in sessions:
+        target = None if out is None else (Path(out) if len(sessions) == 1 else
+                                           Path(out) / Path(path).resolve().name)
+        try:
+            text = track_session(path, out=target, force=force, evaluate=evaluate,
+                                 config_file=config_file, overrides=overrides, quiet=quiet)
+            lines.append(f"{path}:\n  " + text.replace("\n", "\n  ") if len(sessions) > 1
+                         else text)
+        except ArmcapError as exc:
+            failed += 1
+            if report_error is None or len(sessions) == 1:
+                raise
+            report_error(f"{path}: {exc}")
+    return lines, failed
+
+
+# ---------------------------------------------------------------------------- evaluate
+
+
+def run_evaluate(trajectory_csv: Path, ground_truth_csv: Path, *, as_json: bool = False,
+                 json_out: Path | None = None) -> str:
+    """Compare a trajectory with ground truth; text table, or JSON with `as_json`."""
+    import json
+
+    from armcap_cli import evaluate as evaluate_mod
+    from armcap_cli.trajectory import read_csv_trajectory
+
+    report = evaluate_mod.evaluate(read_csv_trajectory(trajectory_csv),
+                                   read_csv_trajectory(ground_truth_csv, ground_truth=True))
+    text = json.dumps(report, indent=1)
+    if json_out is not None:
+        outputs.write_text(json_out, text + "\n")
+    return text if as_json else evaluate_mod.format_report(report)
