@@ -232,7 +232,7 @@ def test_unknown_key_below_a_leaf_is_blamed_on_its_layer():
     ("track:\n  limits:\n    phi_e_deg: [45, -90]\n",
      "track.limits.phi_e_deg must be [min, max] with min < max, got [45, -90]"),
     ("segment:\n  skin:\n    g_min: 0.5\n",
-     "segment.skin.g_min must be below segment.skin.g_max (0.37), got 0.5"),
+     "segment.skin.g_min must be below segment.skin.g_max (0.36), got 0.5"),
     # The pair's other key is a default: the key this layer changed is the one named.
     ("segment:\n  hand:\n    max_area_px: 100\n",
      "segment.hand.max_area_px must be above segment.hand.min_area_px (120), got 100"),

@@ -1,0 +1,743 @@
+"""Stage `segment` (paper 3.1, 3.4): a stereo pair -> head and hand blobs, arm silhouettes.
+
+Pure core over numpy arrays: chromatic skin mask, connected components on a downsampled grid,
+blob shape features, head and hand identification with a constant-acceleration predictor per blob
+and camera, full-resolution centroid refinement; background subtraction robust to a global
+brightness change, closing, a region of interest and the projected head/torso area.
+
+Identification uses both views at once: a head or hand hypothesis is a pair of blobs (left,
+right), triangulated. A pair must reproject within `segment.pair_max_reproj_px`; a head must sit
+on foreground where the body model puts the torso; a hand must lie within arm's reach of the
+shoulder the body model derives from the head. Wall patches are far behind the subject, so they
+fail the reach and torso tests in 3-D even where their image size or shape would pass.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from armcap_cli import body, triangulation
+from armcap_cli.config import BlobShape, SegmentSettings, SkinSettings, Subject
+from armcap_cli.rig import StereoRig
+
+CAMERAS = ("left", "right")
+
+# Per-camera outcomes in blobs.csv (the frame-level words of points3d.csv live in triangulation).
+STATUS_OK = triangulation.STATUS_OK
+STATUS_NO_HEAD = triangulation.STATUS_NO_HEAD
+STATUS_NO_HAND = triangulation.STATUS_NO_HAND
+
+# Silhouette values (see silhouettes.py).
+SIL_OUTSIDE = 0   # background, or outside the region of interest
+SIL_ARM = 1       # foreground outside the projected head/torso: the arm
+SIL_BODY = 2      # foreground inside the projected head/torso: arm or body
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a)
+    a.setflags(write=False)
+    return a
+
+
+# ---------------------------------------------------------------------------- skin
+
+
+def chromaticity(frame_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Chromatic colours r = R/c, g = G/c and the intensity c = R+G+B, each (H, W) float32."""
+    f = frame_bgr.astype(np.float32)
+    c = f[..., 0] + f[..., 1] + f[..., 2]
+    inv = 1.0 / np.maximum(c, 1.0)
+    return f[..., 2] * inv, f[..., 1] * inv, c
+
+
+def frame_intensity(frame_bgr: np.ndarray) -> np.ndarray:
+    """(H, W) float32 R+G+B."""
+    return frame_bgr.astype(np.float32).sum(axis=-1)
+
+
+def skin_mask(frame_bgr: np.ndarray, skin: SkinSettings) -> np.ndarray:
+    """(H, W) bool: pixels whose chromatic (r, g) fall inside the skin box (paper 3.1).
+
+    Pixels with R+G+B below `skin.min_intensity` are never skin: there the chromaticity is
+    dominated by noise.
+    """
+    r, g, c = chromaticity(frame_bgr)
+    return ((r >= skin.r_min) & (r <= skin.r_max) & (g >= skin.g_min) & (g <= skin.g_max)
+            & (c >= skin.min_intensity))
+
+
+@dataclass(frozen=True)
+class SkinBlobs:
+    """Coherent skin blobs of one image, labelled on a grid downsampled by `downsample`."""
+
+    mask: np.ndarray          # (H, W) bool full-resolution skin mask
+    labels: np.ndarray        # (h, w) int32 coarse labels, 0 = no blob, b + 1 = blob b
+    downsample: int
+    areas_px: np.ndarray      # (B,) float64 full-resolution skin pixels of each blob
+    centroids_px: np.ndarray  # (B, 2) float64 full-resolution centre of mass (u, v)
+    bboxes_px: np.ndarray     # (B, 4) int64 x0, y0, x1, y1 (exclusive), full resolution
+    elongation: np.ndarray    # (B,) float64 ratio of principal axes, >= 1
+    fill: np.ndarray          # (B,) float64 area / area of the moment ellipse, ~1 for an ellipse
+    intensity: np.ndarray     # (H, W) float32 R+G+B of the image, for the refinement
+
+    def __post_init__(self) -> None:
+        for name in ("mask", "labels", "areas_px", "centroids_px", "bboxes_px", "elongation",
+                     "fill", "intensity"):
+            object.__setattr__(self, name, _frozen(getattr(self, name)))
+
+    def __len__(self) -> int:
+        return len(self.areas_px)
+
+
+def _coarse(mask: np.ndarray, factor: int, min_cell_fill: float) -> np.ndarray:
+    h, w = mask.shape
+    hc, wc = -(-h // factor), -(-w // factor)
+    padded = np.zeros((hc * factor, wc * factor), np.float32)
+    padded[:h, :w] = mask
+    frac = padded.reshape(hc, factor, wc, factor).mean(axis=(1, 3))
+    return frac >= min_cell_fill
+
+
+def _connected_components(binary: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+    """8-connected labels of a bool image: (count without background, labels, stats)."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(binary.astype(np.uint8),
+                                                           connectivity=8, ltype=cv2.CV_32S)
+    return n - 1, labels, stats[1:]
+
+
+def find_blobs(mask: np.ndarray, *, downsample: int, min_cell_fill: float = 0.5,
+               intensity: np.ndarray | None = None) -> SkinBlobs:
+    """Label skin blobs on the mask shrunk by `downsample` (a cell is skin when at least
+    `min_cell_fill` of its pixels are), then measure each at full resolution.
+
+    `intensity` (H, W) is R+G+B of the image (for `refine_centroid`); all ones if not given.
+    """
+    f = int(downsample)
+    n, labels, stats = _connected_components(_coarse(mask, f, min_cell_fill))
+    h, w = mask.shape
+    ys, xs = np.nonzero(mask)
+    lab = labels[ys // f, xs // f]
+    keep = lab > 0
+    ys, xs, lab = ys[keep].astype(np.float64), xs[keep].astype(np.float64), lab[keep] - 1
+    cnt = np.bincount(lab, minlength=n).astype(np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mx = np.bincount(lab, xs, minlength=n) / cnt
+        my = np.bincount(lab, ys, minlength=n) / cnt
+        dx, dy = xs - mx[lab], ys - my[lab]
+        sxx = np.bincount(lab, dx * dx, minlength=n) / cnt + 1.0 / 12.0  # a pixel has extent
+        syy = np.bincount(lab, dy * dy, minlength=n) / cnt + 1.0 / 12.0
+        sxy = np.bincount(lab, dx * dy, minlength=n) / cnt
+    tr, det = sxx + syy, sxx * syy - sxy * sxy
+    disc = np.sqrt(np.maximum(tr * tr / 4.0 - det, 0.0))
+    l1, l2 = tr / 2.0 + disc, np.maximum(tr / 2.0 - disc, 1e-9)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        elong = np.sqrt(l1 / l2)
+        # A uniform ellipse with semi-axes a, b has moment eigenvalues a^2/4, b^2/4.
+        fill = cnt / (4.0 * np.pi * np.sqrt(l1 * l2))
+    x0, y0 = stats[:, cv2.CC_STAT_LEFT] * f, stats[:, cv2.CC_STAT_TOP] * f
+    x1 = np.minimum((stats[:, cv2.CC_STAT_LEFT] + stats[:, cv2.CC_STAT_WIDTH]) * f, w)
+    y1 = np.minimum((stats[:, cv2.CC_STAT_TOP] + stats[:, cv2.CC_STAT_HEIGHT]) * f, h)
+    empty = cnt == 0
+    if intensity is None:
+        intensity = np.ones(mask.shape, np.float32)
+    return SkinBlobs(mask, labels, f, cnt, np.stack([mx, my], axis=-1).reshape(n, 2),
+                     np.stack([x0, y0, x1, y1], axis=-1).astype(np.int64).reshape(n, 4),
+                     np.where(empty, np.inf, elong), np.where(empty, 0.0, fill),
+                     intensity.astype(np.float32, copy=False))
+
+
+def shape_fits(blobs: SkinBlobs, shape: BlobShape) -> np.ndarray:
+    """(B,) bool: blobs whose full-resolution area, elongation and fill fit `shape`."""
+    return ((blobs.areas_px >= shape.min_area_px) & (blobs.areas_px <= shape.max_area_px)
+            & (blobs.elongation <= shape.max_elongation) & (blobs.fill >= shape.min_fill))
+
+
+def refine_centroid(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
+                    ) -> tuple[np.ndarray, float]:
+    """Centre of mass (2,) px and area px of blob `index` at full resolution in its window.
+
+    The window is the blob's box grown by one coarse cell; it takes the skin pixels of the
+    blob's cells and of the empty cells around them (the blob's ragged edge, which the coarse
+    grid dropped), never those of another blob. Pixels darker than `min_relative_intensity`
+    times the blob's median R+G+B are left out: dark hair has the chromaticity of skin, and
+    only its darkness relative to the face tells it apart.
+    """
+    f = blobs.downsample
+    h, w = blobs.mask.shape
+    x0, y0, x1, y1 = (int(v) for v in blobs.bboxes_px[index])
+    cx0, cy0 = max(x0 // f - 1, 0), max(y0 // f - 1, 0)
+    cx1 = min(-(-x1 // f) + 1, blobs.labels.shape[1])
+    cy1 = min(-(-y1 // f) + 1, blobs.labels.shape[0])
+    lab = blobs.labels[cy0:cy1, cx0:cx1]
+    own = (lab == index + 1).astype(np.uint8)
+    grown = cv2.dilate(own, np.ones((3, 3), np.uint8)).astype(bool) & ((lab == 0) | (own > 0))
+    cells = np.repeat(np.repeat(grown, f, axis=0), f, axis=1)
+    fy0, fx0 = cy0 * f, cx0 * f
+    fy1, fx1 = min(cy1 * f, h), min(cx1 * f, w)
+    sel = cells[: fy1 - fy0, : fx1 - fx0] & blobs.mask[fy0:fy1, fx0:fx1]
+    if min_relative_intensity > 0 and sel.any():
+        lum = blobs.intensity[fy0:fy1, fx0:fx1]
+        sel &= lum >= min_relative_intensity * float(np.median(lum[sel]))
+    ys, xs = np.nonzero(sel)
+    if ys.size == 0:
+        return blobs.centroids_px[index].copy(), float(blobs.areas_px[index])
+    return np.array([xs.mean() + fx0, ys.mean() + fy0]), float(ys.size)
+
+
+# ---------------------------------------------------------------------------- prediction
+
+
+@dataclass(frozen=True)
+class Track2D:
+    """One blob in one camera: its last observations and the misses since the last one."""
+
+    frames: tuple[int, ...] = ()                    # up to three, oldest first
+    uv_px: tuple[tuple[float, float], ...] = ()     # matching (u, v) centres
+    misses: int = 0
+
+    def predict(self, frame: int) -> np.ndarray | None:
+        """Predicted (u, v) at `frame`: second order through the last three observations
+        (constant acceleration), lower order with fewer; None when there is nothing to go by."""
+        if not self.frames:
+            return None
+        t = np.array(self.frames, dtype=np.float64)
+        p = np.array(self.uv_px, dtype=np.float64)
+        if frame - t[-1] > 2:
+            return p[-1]  # after a gap, extrapolating a stale velocity overshoots
+        # Lagrange polynomial through the observations, evaluated at `frame`.
+        out = np.zeros(2)
+        for i in range(len(t)):
+            wgt = 1.0
+            for j in range(len(t)):
+                if j != i:
+                    wgt *= (frame - t[j]) / (t[i] - t[j])
+            out += wgt * p[i]
+        return out
+
+    def observed(self, frame: int, uv_px: np.ndarray) -> Track2D:
+        frames = (*self.frames, int(frame))[-3:]
+        uv = (*self.uv_px, (float(uv_px[0]), float(uv_px[1])))[-3:]
+        return Track2D(frames, uv, 0)
+
+    def missed(self, *, forget_after: int) -> Track2D:
+        """One more miss; after `forget_after` misses the track starts afresh (whole image)."""
+        if self.misses + 1 >= forget_after:
+            return Track2D()
+        return Track2D(self.frames, self.uv_px, self.misses + 1)
+
+
+def search_window(track: Track2D, frame: int, image_size_px: tuple[int, int], *,
+                  margin_px: float, growth: float) -> tuple[np.ndarray | None, float]:
+    """Predicted centre and window half-size (px) for a track; (None, inf) = the whole image.
+
+    The half-size grows by `growth` per miss; once it covers the image the search is global.
+    """
+    centre = track.predict(frame)
+    if centre is None:
+        return None, np.inf
+    half = margin_px * growth ** track.misses
+    if half >= max(image_size_px):
+        return None, np.inf
+    return centre, half
+
+
+def in_window(blobs: SkinBlobs, centre: np.ndarray | None, half_px: float) -> np.ndarray:
+    """(B,) bool: blobs whose box meets the square window (all when there is no window)."""
+    if centre is None:
+        return np.ones(len(blobs), dtype=bool)
+    b = blobs.bboxes_px
+    return ((b[:, 0] <= centre[0] + half_px) & (b[:, 2] >= centre[0] - half_px)
+            & (b[:, 1] <= centre[1] + half_px) & (b[:, 3] >= centre[1] - half_px))
+
+
+# ---------------------------------------------------------------------------- silhouette
+
+
+def brightness_gain(frame_bgr: np.ndarray, background_bgr: np.ndarray, *, step: int = 4
+                    ) -> np.ndarray:
+    """(3,) per-channel gain of the frame over the background: median ratio on a pixel grid.
+
+    The median ignores the subject as long as it covers less than half the image, so a
+    global change of exposure or light between background and frame is undone.
+    """
+    f = frame_bgr[::step, ::step].reshape(-1, 3).astype(np.float32)
+    b = background_bgr[::step, ::step].reshape(-1, 3).astype(np.float32)
+    gain = np.ones(3)
+    for c in range(3):
+        ok = (b[:, c] > 12) & (b[:, c] < 250) & (f[:, c] < 250)
+        if np.count_nonzero(ok) > 16:
+            gain[c] = float(np.median(f[ok, c] / b[ok, c]))
+    return gain
+
+
+def foreground_mask(frame_bgr: np.ndarray, background_bgr: np.ndarray, *, threshold: float,
+                    closing_kernel_px: int) -> np.ndarray:
+    """(H, W) bool silhouette: |frame - gain * background| above `threshold` in any channel,
+    after the brightness gain is undone, then closed with an elliptic kernel (paper 3.4)."""
+    gain = brightness_gain(frame_bgr, background_bgr).astype(np.float32)
+    diff = np.abs(frame_bgr.astype(np.float32) - background_bgr.astype(np.float32) * gain)
+    fg = (diff.max(axis=-1) > threshold).astype(np.uint8)
+    if closing_kernel_px > 1:
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
+                                           (closing_kernel_px, closing_kernel_px))
+        fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, kernel)
+    return fg.astype(bool)
+
+
+def _cylinder_points(centre_mm: np.ndarray, radii_mm: tuple[float, float], y_range_mm:
+                     tuple[float, float], n: int = 24) -> np.ndarray:
+    a = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    ring = np.stack([radii_mm[0] * np.cos(a), np.zeros(n), radii_mm[1] * np.sin(a)], axis=-1)
+    return np.concatenate([centre_mm + ring + [0.0, y, 0.0] for y in y_range_mm])
+
+
+def body_outline_points(head_mm: np.ndarray, subject: Subject) -> list[np.ndarray]:
+    """3-D outline points (M, 3) of torso, head and neck, each a convex part, for a head point.
+
+    The neck fills the gap between the head cylinder and the torso cylinder (a collar or a
+    neck is foreground there but not arm); it is the head's cylinder narrowed to 60 %.
+    """
+    parts = []
+    for centre, cyl in body.body_cylinders(head_mm, subject):
+        half = cyl.height_mm / 2.0
+        parts.append(_cylinder_points(centre, cyl.radii_mm, (-half, half)))
+    (torso_c, torso), (head_c, head) = body.body_cylinders(head_mm, subject)
+    neck_top = head_c[1] + head.height_mm / 2.0 - 10.0
+    neck_bottom = torso_c[1] - torso.height_mm / 2.0 + 10.0
+    if neck_bottom > neck_top:
+        radii = (0.6 * head.radii_mm[0], 0.6 * head.radii_mm[1])
+        centre = np.array([head_c[0], 0.0, head_c[2]])
+        parts.append(_cylinder_points(centre, radii, (neck_top, neck_bottom)))
+    return parts
+
+
+def body_area_mask(head_mm: np.ndarray, subject: Subject, camera, image_size_px:
+                   tuple[int, int], *, margin_px: float) -> np.ndarray:
+    """(H, W) bool: the projected head, neck and torso of the body model, grown by `margin_px`.
+
+    Each part is convex, so the filled hull of its projected outline is its image area.
+    """
+    w, h = image_size_px
+    out = np.zeros((h, w), np.uint8)
+    for pts in body_outline_points(head_mm, subject):
+        uv = camera.project(pts)
+        uv = uv[np.all(np.isfinite(uv), axis=-1)]
+        if len(uv) < 3:
+            continue
+        hull = cv2.convexHull(np.round(np.clip(uv, -4 * w, 4 * w)).astype(np.int32))
+        cv2.fillConvexPoly(out, hull, 1)
+    if margin_px > 0:
+        k = 2 * int(round(margin_px)) + 1
+        out = cv2.dilate(out, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    return out.astype(bool)
+
+
+def arm_roi(shoulder_mm: np.ndarray, hand_mm: np.ndarray, subject: Subject, camera,
+            image_size_px: tuple[int, int], *, margin_mm: float) -> tuple[int, int, int, int]:
+    """Region of interest (x0, y0, x1, y1 exclusive) of the arm in one camera (paper 3.4).
+
+    The head gives the shoulder (frontoparallel body), the hand is observed; the elbow is then
+    within the upper arm's length of the shoulder. The ROI is the image box of the 3-D box
+    around both, grown by `margin_mm`; without a hand, the shoulder's whole reach.
+    """
+    w, h = image_size_px
+    if np.all(np.isfinite(hand_mm)):
+        r = subject.upper_arm_mm + margin_mm
+        lo = np.minimum(shoulder_mm - r, hand_mm - margin_mm)
+        hi = np.maximum(shoulder_mm + r, hand_mm + margin_mm)
+    else:
+        r = subject.upper_arm_mm + subject.forearm_mm + margin_mm
+        lo, hi = shoulder_mm - r, shoulder_mm + r
+    lo = lo.copy()
+    lo[2] = max(lo[2], 50.0)  # keep the box in front of the camera
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (lo[2], max(hi[2], lo[2] + 1.0))])
+    uv = camera.project(corners)
+    uv = uv[np.all(np.isfinite(uv), axis=-1)]
+    if len(uv) == 0:
+        return 0, 0, 0, 0
+    x0, y0 = np.floor(uv.min(axis=0)).astype(int)
+    x1, y1 = np.ceil(uv.max(axis=0)).astype(int) + 1
+    x0, x1 = int(np.clip(x0, 0, w)), int(np.clip(x1, 0, w))
+    y0, y1 = int(np.clip(y0, 0, h)), int(np.clip(y1, 0, h))
+    return x0, y0, max(x1, x0), max(y1, y0)
+
+
+def arm_silhouette(foreground: np.ndarray, body_area: np.ndarray,
+                   roi: tuple[int, int, int, int]) -> np.ndarray:
+    """(H, W) uint8: 0 outside the ROI or background, 1 arm, 2 foreground on the body area."""
+    out = np.zeros(foreground.shape, np.uint8)
+    x0, y0, x1, y1 = roi
+    fg = foreground[y0:y1, x0:x1]
+    out[y0:y1, x0:x1] = np.where(fg, np.where(body_area[y0:y1, x0:x1], SIL_BODY, SIL_ARM),
+                                 SIL_OUTSIDE)
+    return out
+
+
+# ---------------------------------------------------------------------------- identification
+
+
+@dataclass(frozen=True)
+class ViewResult:
+    """What one camera saw of the head and hand in one frame."""
+
+    head_px: np.ndarray         # (2,) float64 (u, v), NaN if not found
+    head_area_px: float         # NaN if not found
+    hand_px: np.ndarray         # (2,) float64
+    hand_area_px: float
+    head_blob: int = -1         # blob index, -1 = none
+    hand_blob: int = -1
+
+    @property
+    def status(self) -> str:
+        if not np.all(np.isfinite(self.head_px)):
+            return STATUS_NO_HEAD
+        if not np.all(np.isfinite(self.hand_px)):
+            return STATUS_NO_HAND
+        return STATUS_OK
+
+
+@dataclass(frozen=True)
+class SegmentState:
+    """What `segment_frame` carries from one frame to the next (`SegmentState()` to start)."""
+
+    head: tuple[Track2D, Track2D] = (Track2D(), Track2D())
+    hand: tuple[Track2D, Track2D] = (Track2D(), Track2D())
+    head_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))  # last head seen
+
+
+@dataclass(frozen=True)
+class FrameSegmentation:
+    """The outcome of one stereo pair."""
+
+    views: tuple[ViewResult, ViewResult]               # (left, right)
+    head_mm: np.ndarray                                # (3,) float64 triangulated, NaN if none
+    hand_mm: np.ndarray                                # (3,) float64
+    silhouettes: tuple[np.ndarray, np.ndarray]         # (H, W) uint8 each, SIL_* values
+    rois: tuple[tuple[int, int, int, int], ...]        # (x0, y0, x1, y1) per camera
+    blobs: tuple[SkinBlobs, SkinBlobs]
+    windows: tuple[tuple, ...]                         # ((centre|None, half) head, hand) per cam
+
+
+def _pair_grid(cand_l: np.ndarray, cand_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    i, j = np.meshgrid(cand_l, cand_r, indexing="ij")
+    return i.ravel(), j.ravel()
+
+
+def _torso_support(head_mm: np.ndarray, subject: Subject, rig: StereoRig,
+                   fg: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """(N,) fraction of foreground at sample points of the torso's front, both views, for N
+    head hypotheses; NaN where no sample falls in an image."""
+    torso = subject.torso
+    rx, _rz = torso.radii_mm
+    gx, gy = np.meshgrid(np.linspace(-0.6, 0.6, 5) * rx,
+                         np.linspace(-0.4, 0.3, 5) * torso.height_mm)
+    centre = np.asarray(head_mm)[:, None, :] + np.asarray(torso.centre_from_head_mm)
+    # Points on the front half of the ellipse (towards the camera: -z).
+    z = -torso.radii_mm[1] * np.sqrt(np.clip(1.0 - (gx.ravel() / rx) ** 2, 0.0, 1.0))
+    offsets = np.stack([gx.ravel(), gy.ravel(), z], axis=-1)
+    pts = centre + offsets  # (N, M, 3)
+    hits = np.zeros(pts.shape[:2])
+    seen = np.zeros(pts.shape[:2])
+    for cam, mask in zip(CAMERAS, fg, strict=True):
+        uv = rig.camera(cam).project(pts)
+        h, w = mask.shape
+        ok = np.all(np.isfinite(uv), axis=-1)
+        ui = np.where(ok, np.round(np.nan_to_num(uv[..., 0])), -1).astype(int)
+        vi = np.where(ok, np.round(np.nan_to_num(uv[..., 1])), -1).astype(int)
+        inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+        hits += np.where(inside, mask[np.clip(vi, 0, h - 1), np.clip(ui, 0, w - 1)], 0.0)
+        seen += inside
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return hits.sum(axis=1) / seen.sum(axis=1)
+
+
+def _window_cost(uv: np.ndarray, window: tuple[np.ndarray | None, float]) -> np.ndarray:
+    centre, half = window
+    if centre is None:
+        return np.zeros(len(uv))
+    return np.linalg.norm(uv - centre, axis=-1) / half
+
+
+def _choose_head(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
+                 fg: tuple[np.ndarray, np.ndarray], seg: SegmentSettings, subject: Subject
+                 ) -> tuple[int, int, np.ndarray]:
+    cands = [np.flatnonzero(shape_fits(b, seg.head) & in_window(b, *win))
+             for b, win in zip(blobs, windows, strict=True)]
+    if not all(len(c) for c in cands):
+        return -1, -1, np.full(3, np.nan)
+    i, j = _pair_grid(*cands)
+    uv_l, uv_r = blobs[0].centroids_px[i], blobs[1].centroids_px[j]
+    tri = triangulation.triangulate(uv_l, uv_r, rig, refine=False)
+    support = _torso_support(tri.points_mm, subject, rig, fg)
+    ok = (tri.reproj_px <= seg.pair_max_reproj_px) & (tri.points_mm[:, 2] > 0) \
+        & (support >= seg.min_torso_support)
+    if not ok.any():
+        return -1, -1, np.full(3, np.nan)
+    tracked = windows[0][0] is not None or windows[1][0] is not None
+    if tracked:
+        cost = _window_cost(uv_l, windows[0]) + _window_cost(uv_r, windows[1])
+    else:
+        # Acquisition: the larger, upper blob (paper 3.1), well supported by a torso below.
+        area = blobs[0].areas_px[i] + blobs[1].areas_px[j]
+        h = blobs[0].mask.shape[0]
+        cost = -area / area.max() * (1.5 - (uv_l[:, 1] + uv_r[:, 1]) / (2 * h)) - support
+    cost = np.where(ok, cost, np.inf)
+    k = int(np.argmin(cost))
+    return int(i[k]), int(j[k]), tri.points_mm[k]
+
+
+def _choose_hand(blobs: tuple[SkinBlobs, SkinBlobs], windows, exclude: tuple[int, int],
+                 rig: StereoRig, shoulder_mm: np.ndarray, seg: SegmentSettings,
+                 subject: Subject) -> tuple[int, int]:
+    cands = []
+    for b, win, ex in zip(blobs, windows, exclude, strict=True):
+        sel = shape_fits(b, seg.hand) & in_window(b, *win)
+        if ex >= 0:
+            sel[ex] = False
+        cands.append(np.flatnonzero(sel))
+    if not all(len(c) for c in cands) or not np.all(np.isfinite(shoulder_mm)):
+        return -1, -1
+    i, j = _pair_grid(*cands)
+    uv_l, uv_r = blobs[0].centroids_px[i], blobs[1].centroids_px[j]
+    tri = triangulation.triangulate(uv_l, uv_r, rig, refine=False)
+    reach = np.linalg.norm(tri.points_mm - shoulder_mm, axis=-1)
+    ok = (tri.reproj_px <= seg.pair_max_reproj_px) & (tri.points_mm[:, 2] > 0) \
+        & (reach <= subject.upper_arm_mm + subject.forearm_mm + seg.reach_tolerance_mm)
+    if not ok.any():
+        return -1, -1
+    tracked = windows[0][0] is not None or windows[1][0] is not None
+    cost = (_window_cost(uv_l, windows[0]) + _window_cost(uv_r, windows[1])) if tracked else \
+        -(blobs[0].areas_px[i] + blobs[1].areas_px[j])
+    k = int(np.argmin(np.where(ok, cost, np.inf)))
+    return int(i[k]), int(j[k])
+
+
+@dataclass(frozen=True)
+class Background:
+    """The empty scene of one camera and where it is already skin-coloured."""
+
+    bgr: np.ndarray    # (H, W, 3) uint8
+    skin: np.ndarray   # (H, W) bool: skin-coloured patches of the room (wooden panels, posters)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "bgr", _frozen(self.bgr))
+        object.__setattr__(self, "skin", _frozen(self.skin))
+
+
+def prepare_background(background_bgr: np.ndarray, skin: SkinSettings) -> Background:
+    """A `Background` for `segment_frame`: the image and its own skin mask."""
+    return Background(background_bgr, skin_mask(background_bgr, skin))
+
+
+def subject_skin(frame_skin: np.ndarray, background: Background, foreground: np.ndarray
+                 ) -> np.ndarray:
+    """Skin of the subject: skin pixels of the frame, less those that were skin-coloured in the
+    empty room and have not changed (a hand next to a wooden panel is then not one blob with
+    it). Skin where the room was not skin-coloured is kept even if background subtraction
+    missed it."""
+    return frame_skin & ~(background.skin & ~foreground)
+
+
+def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
+                  backgrounds: tuple[Background, Background], rig: StereoRig,
+                  state: SegmentState, *, settings: SegmentSettings, subject: Subject
+                  ) -> tuple[FrameSegmentation, SegmentState]:
+    """Segment one stereo pair: head and hand blobs, their 3-D points, arm silhouettes.
+
+    Parameters
+    ----------
+    frame : int
+        Frame index (the predictors' clock).
+    frames_bgr : ((H, W, 3) uint8, (H, W, 3) uint8)
+        The pair (left, right).
+    backgrounds : (Background, Background)
+        The empty scene of each camera (`prepare_background`).
+    rig : StereoRig
+        The calibration.
+    state : SegmentState
+        What the previous frame left; `SegmentState()` for the first.
+    settings, subject
+        `Settings.segment` and `Settings.subject`.
+
+    Returns
+    -------
+    (FrameSegmentation, SegmentState)
+        The frame's outcome (NaN for what was not found) and the state for the next frame.
+    """
+    seg = settings
+    size = rig.image_size_px
+    fg = tuple(foreground_mask(f, b, threshold=seg.background_threshold,
+                               closing_kernel_px=seg.closing_kernel_px)
+               for f, b in zip(frames_bgr, (b.bgr for b in backgrounds), strict=True))
+    blobs = tuple(find_blobs(subject_skin(skin_mask(f, seg.skin), b, m),
+                             downsample=seg.downsample, min_cell_fill=seg.min_cell_fill,
+                             intensity=frame_intensity(f))
+                  for f, b, m in zip(frames_bgr, backgrounds, fg, strict=True))
+    kw = dict(margin_px=seg.search_margin_px, growth=seg.search_growth)
+    head_win = tuple(search_window(t, frame, size, **kw) for t in state.head)
+    hand_win = tuple(search_window(t, frame, size, **kw) for t in state.hand)
+
+    hi, hj, head_mm = _choose_head(blobs, head_win, rig, fg, seg, subject)
+    head_idx = (hi, hj)
+    ref_head = head_mm if np.all(np.isfinite(head_mm)) else state.head_mm
+    shoulder = body.shoulder_from_head(ref_head, subject)
+    di, dj = _choose_hand(blobs, hand_win, head_idx, rig, shoulder, seg, subject)
+    hand_idx = (di, dj)
+
+    views, head_px, hand_px = [], [], []
+    for c in range(2):
+        rel = seg.skin.min_relative_intensity
+        h_uv, h_area = (refine_centroid(blobs[c], head_idx[c], min_relative_intensity=rel)
+                        if head_idx[c] >= 0 else (np.full(2, np.nan), np.nan))
+        d_uv, d_area = (refine_centroid(blobs[c], hand_idx[c], min_relative_intensity=rel)
+                        if hand_idx[c] >= 0 else (np.full(2, np.nan), np.nan))
+        views.append(ViewResult(h_uv, h_area, d_uv, d_area, head_idx[c], hand_idx[c]))
+        head_px.append(h_uv)
+        hand_px.append(d_uv)
+    tri = triangulation.triangulate(np.array([head_px[0], hand_px[0]]),
+                                    np.array([head_px[1], hand_px[1]]), rig, refine=False)
+    head_mm, hand_mm = tri.points_mm[0], tri.points_mm[1]
+
+    forget = seg.forget_after_misses
+    new_head = tuple(t.observed(frame, v.head_px) if v.head_blob >= 0 else t.missed(
+        forget_after=forget) for t, v in zip(state.head, views, strict=True))
+    new_hand = tuple(t.observed(frame, v.hand_px) if v.hand_blob >= 0 else t.missed(
+        forget_after=forget) for t, v in zip(state.hand, views, strict=True))
+    new_state = SegmentState(new_head, new_hand,
+                             head_mm if np.all(np.isfinite(head_mm)) else state.head_mm)
+
+    sils, rois = [], []
+    for c, cam in enumerate(CAMERAS):
+        if np.all(np.isfinite(head_mm)):
+            camera = rig.camera(cam)
+            roi = arm_roi(body.shoulder_from_head(head_mm, subject), hand_mm, subject, camera,
+                          size, margin_mm=seg.roi_margin_mm)
+            area = body_area_mask(head_mm, subject, camera, size,
+                                  margin_px=seg.body_mask_margin_px)
+            sils.append(arm_silhouette(fg[c], area, roi))
+        else:
+            # Without a head there is no shoulder and no body model: nothing is called arm.
+            roi = (0, 0, 0, 0)
+            sils.append(np.zeros(fg[c].shape, np.uint8))
+        rois.append(roi)
+    windows = tuple((head_win[c], hand_win[c]) for c in range(2))
+    result = FrameSegmentation((views[0], views[1]), head_mm, hand_mm, (sils[0], sils[1]),
+                               tuple(rois), (blobs[0], blobs[1]), windows)
+    return result, new_state
+
+
+
+# ---------------------------------------------------------------------------- debug picture
+
+_SIL_COLOURS = np.array([[0, 0, 0], [255, 255, 255], [200, 120, 60]], np.uint8)  # BGR
+
+
+def _label_colours(n: int) -> np.ndarray:
+    rng = np.random.default_rng(12345)
+    colours = rng.integers(60, 256, (n + 1, 3)).astype(np.uint8)
+    colours[0] = 0
+    return colours
+
+
+def debug_picture(frames_bgr: tuple[np.ndarray, np.ndarray], result: FrameSegmentation, *,
+                  settings: SegmentSettings) -> np.ndarray:
+    """One BGR picture: rows = skin mask, labelled blobs with head (+) and hand (x) and the search
+    windows, arm silhouette (white arm, blue head/torso area, green ROI); columns = left, right."""
+    tiles = []
+    for c, cam in enumerate(CAMERAS):
+        blobs, view = result.blobs[c], result.views[c]
+        h, w = blobs.mask.shape
+        skin = np.where(blobs.mask[..., None], frames_bgr[c], np.uint8(0)).astype(np.uint8)
+        f = blobs.downsample
+        lab = np.repeat(np.repeat(blobs.labels, f, axis=0), f, axis=1)[:h, :w]
+        labelled = _label_colours(len(blobs))[lab]
+        labelled = (0.6 * labelled + 0.4 * frames_bgr[c]).astype(np.uint8)
+        for b in range(len(blobs)):
+            x0, y0, x1, y1 = (int(v) for v in blobs.bboxes_px[b])
+            kind = ("head" if shape_fits(blobs, settings.head)[b] else "") + \
+                ("hand" if shape_fits(blobs, settings.hand)[b] else "")
+            colour = (0, 255, 255) if kind else (90, 90, 90)
+            cv2.rectangle(labelled, (x0, y0), (x1 - 1, y1 - 1), colour, 1)
+        for (centre, half), colour in zip(result.windows[c], ((0, 0, 255), (0, 255, 0)),
+                                          strict=True):
+            if centre is not None and np.isfinite(half):
+                p0 = tuple(int(v) for v in np.round(centre - half))
+                p1 = tuple(int(v) for v in np.round(centre + half))
+                cv2.rectangle(labelled, p0, p1, colour, 1, lineType=cv2.LINE_4)
+        for uv, marker, colour in ((view.head_px, cv2.MARKER_CROSS, (0, 0, 255)),
+                                   (view.hand_px, cv2.MARKER_TILTED_CROSS, (0, 255, 0))):
+            if np.all(np.isfinite(uv)):
+                cv2.drawMarker(labelled, (int(round(uv[0])), int(round(uv[1]))), colour,
+                               marker, 18, 2)
+        sil = _SIL_COLOURS[result.silhouettes[c]]
+        x0, y0, x1, y1 = result.rois[c]
+        if x1 > x0 and y1 > y0:
+            cv2.rectangle(sil, (x0, y0), (x1 - 1, y1 - 1), (0, 200, 0), 1)
+        for tile, title in ((skin, "skin"), (labelled, f"blobs: {view.status}"),
+                            (sil, "silhouette")):
+            cv2.putText(tile, f"{cam} {title}", (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                        (0, 255, 255), 1, cv2.LINE_AA)
+        tiles.append(np.concatenate([skin, labelled, sil], axis=0))
+    return np.concatenate(tiles, axis=1)
+
+
+# ---------------------------------------------------------------------------- blobs.csv
+
+BLOBS_COLUMNS = ("frame", "camera", "head_u_px", "head_v_px", "head_area_px", "hand_u_px",
+                 "hand_v_px", "hand_area_px", "status")
+
+
+def _csv_field(v: float, fmt: str = "{:.3f}") -> str:
+    return "" if not np.isfinite(v) else fmt.format(v)
+
+
+def blobs_csv_line(frame: int, camera: str, view: ViewResult) -> str:
+    """One row of blobs.csv (NaN -> empty field), newline included."""
+    fields = [str(int(frame)), camera, _csv_field(view.head_px[0]), _csv_field(view.head_px[1]),
+              _csv_field(view.head_area_px, "{:.0f}"), _csv_field(view.hand_px[0]),
+              _csv_field(view.hand_px[1]), _csv_field(view.hand_area_px, "{:.0f}"),
+              view.status]
+    return ",".join(fields) + "\n"
+
+
+def parse_blobs_rows(lines, where: str):
+    """Yield (frame, left ViewResult, right ViewResult) from the lines of blobs.csv (header
+    first); rows come in left/right pairs. Raises `StageError` naming `where` and the line."""
+    from armcap_cli.errors import StageError
+
+    lines = iter(lines)
+    header = next(lines, "").strip()
+    if tuple(header.split(",")) != BLOBS_COLUMNS:
+        raise StageError(f"{where}: header must be {','.join(BLOBS_COLUMNS)}; re-run "
+                         "`armcap segment`")
+
+    def number(text: str, line: int) -> float:
+        try:
+            return float(text) if text else np.nan
+        except ValueError:
+            raise StageError(f"{where}:{line}: {text!r} is not a number") from None
+
+    pending: dict[str, ViewResult] = {}
+    frame_of: int | None = None
+    for line_no, line in enumerate(lines, start=2):
+        parts = line.rstrip("\n").split(",")
+        if parts == [""]:
+            continue
+        if len(parts) != len(BLOBS_COLUMNS) or parts[1] not in CAMERAS:
+            raise StageError(f"{where}:{line_no}: expected {len(BLOBS_COLUMNS)} fields with "
+                             "camera left or right")
+        frame = int(number(parts[0], line_no))
+        if frame_of is not None and frame != frame_of:
+            raise StageError(f"{where}:{line_no}: frame {frame_of} has no row for both cameras")
+        v = [number(p, line_no) for p in parts[2:8]]
+        pending[parts[1]] = ViewResult(np.array(v[0:2]), v[2], np.array(v[3:5]), v[5])
+        frame_of = frame
+        if len(pending) == 2:
+            yield frame, pending["left"], pending["right"]
+            pending, frame_of = {}, None
+    if pending:
+        raise StageError(f"{where}: the last frame has a row for one camera only")
