@@ -127,3 +127,27 @@ def settings() -> config_mod.Settings:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20240611)
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--regen-golden", action="store_true", default=False,
+                     help="Rewrite tests/golden/ from this run (review the diff).")
+
+
+@pytest.fixture(scope="session")
+def regen_golden(request: pytest.FixtureRequest) -> bool:
+    return bool(request.config.getoption("--regen-golden"))
+
+
+@pytest.fixture(scope="session")
+def tracked_sample(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A copy of sample_sessions/s1 after one full `armcap track` (shared by slow-ish tests)."""
+    import shutil
+
+    from armcap_cli import pipeline
+
+    src = Path(__file__).resolve().parent.parent / "sample_sessions" / "s1"
+    dst = tmp_path_factory.mktemp("tracked") / "s1"
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("armcap"))
+    pipeline.track_session(dst, quiet=True)
+    return dst

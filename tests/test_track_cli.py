@@ -1,0 +1,95 @@
+"""armcap track / evaluate from the command line: stale stages, several sessions, exit codes."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from armcap_cli import pipeline
+from armcap_cli.cli import main
+from armcap_cli.similarity_store import read_similarity
+from armcap_cli.trajectory import TRAJECTORY_COLUMNS, read_csv_trajectory
+
+
+@pytest.fixture
+def tracked(tracked_sample: Path, tmp_path: Path) -> Path:
+    """A private copy (timestamps kept) of the tracked sample session."""
+    dst = tmp_path / "s1"
+    shutil.copytree(tracked_sample, dst)
+    return dst
+
+
+def test_outputs_follow_the_contract(tracked: Path) -> None:
+    out = tracked / "armcap"
+    header = (out / "trajectory.csv").read_text().splitlines()[0]
+    assert header == ",".join(TRAJECTORY_COLUMNS)
+    traj = read_csv_trajectory(out / "trajectory.csv")
+    assert len(traj.frame) == 96 and traj.frame.tolist() == list(range(96))
+    ok = np.array(traj.status) == "ok"
+    assert ok.mean() > 0.8
+    # Frames without a pose are marked and their elbow left empty, not invented.
+    assert np.isnan(traj.elbow_mm[~ok]).all() and np.isfinite(traj.elbow_mm[ok]).all()
+    seg = np.linalg.norm(traj.elbow_mm[ok] - traj.shoulder_mm[ok], axis=1)
+    assert np.allclose(seg, seg[0], atol=0.01)
+    alpha, sim, reason = read_similarity(out / "similarity")
+    assert sim.shape == reason.shape == (96, len(alpha))
+    assert (out / "config.used.yaml").exists() and (out / "track_log.csv").exists()
+
+
+def test_second_run_is_up_to_date_and_a_track_setting_reruns_only_track(tracked: Path) -> None:
+    text = pipeline.track_session(tracked, quiet=True)
+    assert text.splitlines() == [f"tracked: up to date -> {tracked / 'armcap' / 'trajectory.csv'}"]
+    text = pipeline.track_session(tracked, quiet=True, overrides=["track.alpha_step_deg=4"])
+    assert text.startswith("tracked: ") and "segmented" not in text and "calibrated" not in text
+    _, sim, _ = read_similarity(tracked / "armcap" / "similarity")
+    assert sim.shape[1] == 90
+    text = pipeline.track_session(tracked, quiet=True, overrides=["triangulate.max_reproj_px=3"])
+    assert "triangulated" in text and "tracked: " in text and "segmented" not in text
+
+
+def test_force_redoes_every_stage(tracked: Path) -> None:
+    text = pipeline.track_session(tracked, quiet=True, force=True)
+    for word in ("calibrated", "segmented", "triangulated", "tracked"):
+        assert word in text
+
+
+def test_several_sessions_one_failing_exit_code_and_the_rest_done(tracked: Path,
+                                                                  tmp_path: Path) -> None:
+    broken = tmp_path / "broken"
+    shutil.copytree(tracked, broken)
+    shutil.rmtree(broken / "armcap")
+    (broken / "background" / "left.jpg").unlink()
+    result = CliRunner().invoke(main, ["-q", "track", str(broken), str(tracked)])
+    assert result.exit_code == 1
+    assert f"Error: {broken}: " in result.output
+    assert "background/left.png: missing" in result.output
+    assert "Error: 1 of 2 sessions failed" in result.output
+    assert (tracked / "armcap" / "trajectory.csv").exists()
+    assert not (broken / "armcap" / "trajectory.csv").exists()
+
+
+def test_evaluate_reports_and_beats_the_naive_choice(tracked: Path) -> None:
+    runner = CliRunner()
+    args = ["evaluate", str(tracked / "armcap" / "trajectory.csv"),
+            str(tracked / "ground_truth.csv")]
+    text = runner.invoke(main, args)
+    assert text.exit_code == 0, text.output
+    assert "elbow, naive alpha = 0" in text.output
+    report = json.loads(runner.invoke(main, [*args, "--json"]).output)
+    assert set(report["joints_mm"]) == {"head", "shoulder", "elbow", "hand"}
+    elbow = report["joints_mm"]["elbow"]["median"]
+    assert elbow < 0.5 * report["naive_alpha0_elbow_mm"]["median"]
+    assert report["ok_rate"] > 0.8
+
+
+def test_evaluate_errors_name_the_file(tmp_path: Path) -> None:
+    bad = tmp_path / "t.csv"
+    bad.write_text("frame,status\n0,ok\n")
+    result = CliRunner().invoke(main, ["evaluate", str(bad), str(bad)])
+    assert result.exit_code == 1
+    assert f"Error: {bad}: missing column(s)" in result.output
