@@ -109,14 +109,20 @@ def _connected_components(binary: np.ndarray) -> tuple[int, np.ndarray, np.ndarr
 
 
 def find_blobs(mask: np.ndarray, *, downsample: int, min_cell_fill: float = 0.5,
-               intensity: np.ndarray | None = None) -> SkinBlobs:
+               open_cells: bool = False, intensity: np.ndarray | None = None) -> SkinBlobs:
     """Label skin blobs on the mask shrunk by `downsample` (a cell is skin when at least
     `min_cell_fill` of its pixels are), then measure each at full resolution.
 
     `intensity` (H, W) is R+G+B of the image (for `refine_centroid`); all ones if not given.
     """
     f = int(downsample)
-    n, labels, stats = _connected_components(_coarse(mask, f, min_cell_fill))
+    coarse = _coarse(mask, f, min_cell_fill)
+    if open_cells:
+        # A morphological opening with a cross on the coarse grid: single cells and diagonal
+        # chains (a skin-coloured check or stripe of a shirt, noise) go, a face or hand stays.
+        cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+        coarse = cv2.morphologyEx(coarse.astype(np.uint8), cv2.MORPH_OPEN, cross).astype(bool)
+    n, labels, stats = _connected_components(coarse)
     h, w = mask.shape
     ys, xs = np.nonzero(mask)
     lab = labels[ys // f, xs // f]
@@ -575,6 +581,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                for f, b in zip(frames_bgr, (b.bgr for b in backgrounds), strict=True))
     blobs = tuple(find_blobs(subject_skin(skin_mask(f, seg.skin), b, m),
                              downsample=seg.downsample, min_cell_fill=seg.min_cell_fill,
+                             open_cells=seg.open_cells,
                              intensity=frame_intensity(f))
                   for f, b, m in zip(frames_bgr, backgrounds, fg, strict=True))
     kw = dict(margin_px=seg.search_margin_px, growth=seg.search_growth)

@@ -1,0 +1,350 @@
+"""Segmentation core: skin, blobs, predictor, background subtraction, silhouettes; the stage on
+rendered sessions (distractors, acceptance figures) and its bad inputs."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from conftest import write_image
+
+from armcap_cli import config as config_mod
+from armcap_cli import pipeline, segmentation, triangulation
+from armcap_cli.cli import main
+from armcap_cli.errors import SessionLayoutError
+from armcap_cli.rig import read_rig
+from armcap_cli.silhouettes import SilhouetteReader
+
+SAMPLE = Path(__file__).resolve().parent.parent / "sample_sessions" / "s1"
+SKIN_BGR = (112, 142, 203)   # r 0.44, g 0.31
+WALL_BGR = (180, 175, 170)   # grey
+
+
+def _image(h: int, w: int, bgr=WALL_BGR) -> np.ndarray:
+    return np.full((h, w, 3), bgr, np.uint8)
+
+
+# ---------------------------------------------------------------------------- skin and blobs
+
+
+def test_skin_mask_thresholds_chromaticity_and_darkness(settings) -> None:
+    skin = settings.segment.skin
+    img = np.array([[SKIN_BGR, WALL_BGR, (11, 14, 20), (60, 150, 200), (40, 90, 230)]],
+                   np.uint8)
+    # skin; grey wall; skin chromaticity but too dark; too green; too red
+    assert segmentation.skin_mask(img, skin).tolist() == [[True, False, False, False, False]]
+
+
+def test_blobs_measure_area_centroid_and_shape_at_full_resolution() -> None:
+    mask = np.zeros((96, 128), bool)
+    mask[10:30, 20:60] = True        # 20 x 40 rectangle
+    mask[60:64, 10:120] = True       # a thin bar
+    for f in (1, 4, 8):
+        b = segmentation.find_blobs(mask, downsample=f, min_cell_fill=0.5)
+        order = np.argsort(b.areas_px)[::-1]
+        rect, bar = order[0], order[1]
+        uv, area = segmentation.refine_centroid(b, rect)
+        assert np.allclose(uv, [39.5, 19.5]) and area == 800
+        assert b.elongation[rect] == pytest.approx(2.0, rel=0.1)  # coarse cells at the edge
+        assert b.fill[rect] == pytest.approx(0.955, abs=0.03)   # a rectangle is ~0.955
+        assert b.elongation[bar] > 20
+
+
+def test_refinement_takes_the_ragged_edge_but_not_a_neighbour() -> None:
+    mask = np.zeros((64, 64), bool)
+    mask[8:27, 8:27] = True          # ends 3 px into a cell: the coarse grid drops that cell
+    mask[8:27, 41:48] = True         # another blob one empty cell away
+    b = segmentation.find_blobs(mask, downsample=8, min_cell_fill=0.5)
+    assert len(b) == 2
+    big = int(np.argmax(b.areas_px))
+    assert b.areas_px[big] == 16 * 16
+    uv, area = segmentation.refine_centroid(b, big)
+    assert area == 19 * 19 and np.allclose(uv, [17.0, 17.0])
+
+
+def test_relative_intensity_drops_dark_hair_from_the_centroid() -> None:
+    mask = np.ones((40, 40), bool)
+    lum = np.full((40, 40), 400.0, np.float32)
+    lum[:10] = 120.0                 # dark "hair" of skin chromaticity along the top
+    b = segmentation.find_blobs(mask, downsample=4, intensity=lum)
+    uv, area = segmentation.refine_centroid(b, 0, min_relative_intensity=0.5)
+    assert area == 30 * 40 and uv[1] == pytest.approx(24.5)
+
+
+def test_open_cells_removes_a_checker_but_keeps_a_solid_blob() -> None:
+    mask = np.zeros((128, 128), bool)
+    yy, xx = np.mgrid[0:64, 0:128]
+    mask[64:] = ((yy // 8 + xx // 8) % 2 == 0)   # skin-coloured checks, one cell each
+    mask[8:48, 40:80] = True                     # a face
+    plain = segmentation.find_blobs(mask, downsample=8)
+    opened = segmentation.find_blobs(mask, downsample=8, open_cells=True)
+    assert len(opened) == 1 and segmentation.refine_centroid(opened, 0)[1] == 1600
+    assert len(plain) > 1
+
+
+# ---------------------------------------------------------------------------- prediction
+
+
+def test_predictor_is_exact_on_constant_acceleration_and_widens_after_misses() -> None:
+    t = segmentation.Track2D()
+    for k in range(3):
+        t = t.observed(k, np.array([10.0 + 2.0 * k + 0.5 * k * k, 50.0 - 3.0 * k]))
+    assert np.allclose(t.predict(3), [10 + 6 + 4.5, 41.0])
+    kw = dict(margin_px=10.0, growth=2.0)
+    centre, half = segmentation.search_window(t, 3, (640, 480), **kw)
+    assert half == 10.0 and np.allclose(centre, [20.5, 41.0])
+    halves = []
+    for _ in range(6):
+        t = t.missed(forget_after=10)
+        halves.append(segmentation.search_window(t, 3, (640, 480), **kw)[1])
+    assert halves[:5] == [20.0, 40.0, 80.0, 160.0, 320.0] and halves[5] == np.inf
+    assert t.missed(forget_after=t.misses + 1) == segmentation.Track2D()   # starts afresh
+    assert segmentation.search_window(segmentation.Track2D(), 0, (640, 480), **kw) == \
+        (None, np.inf)
+
+
+# ---------------------------------------------------------------------------- silhouette
+
+
+def test_background_subtraction_ignores_a_global_brightness_change() -> None:
+    rng = np.random.default_rng(3)
+    bg = rng.integers(60, 200, (60, 80, 3)).astype(np.uint8)
+    frame = np.clip(bg.astype(float) * 1.25, 0, 255).astype(np.uint8)
+    frame[20:40, 30:50] = (20, 200, 40)
+    fg = segmentation.foreground_mask(frame, bg, threshold=28, closing_kernel_px=5)
+    assert fg[20:40, 30:50].all()
+    assert fg.sum() == 400
+    naive = np.abs(frame.astype(int) - bg).max(axis=-1) > 28
+    assert naive.sum() > 1000   # without the gain the whole room would be foreground
+
+
+def test_silhouette_values_roi_and_body_area(settings, rig) -> None:
+    head = np.array([0.0, -150.0, 1600.0])
+    cam = rig.camera("left")
+    area = segmentation.body_area_mask(head, settings.subject, cam, rig.image_size_px,
+                                       margin_px=2)
+    u, v = cam.project(head + [0, 400, 0])   # the chest
+    assert area[int(v), int(u)]
+    hand = np.array([-400.0, -100.0, 1300.0])
+    shoulder = head + np.array(settings.subject.shoulder_from_head_mm)
+    roi = segmentation.arm_roi(shoulder, hand, settings.subject, cam, rig.image_size_px,
+                               margin_mm=100)
+    for p in (shoulder, hand):
+        pu, pv = cam.project(p)
+        assert roi[0] <= pu < roi[2] and roi[1] <= pv < roi[3]
+    fg = np.ones(area.shape, bool)
+    sil = segmentation.arm_silhouette(fg, area, roi)
+    assert set(np.unique(sil)) == {0, 1, 2}
+    assert sil[int(v), int(u)] == 2
+    assert not sil[:, : roi[0]].any() and not sil[roi[3]:].any()
+
+
+# ---------------------------------------------------------------------------- the stage
+
+
+def _truth_errors(out: Path, session: Path) -> dict[str, np.ndarray]:
+    """Per-frame 3-D errors (mm) of head and hand against ground truth, NaN where not found,
+    and which frames have each visible (> half its pixels) in both views."""
+    p = triangulation.read_points3d(out / "points3d.csv", max_reproj_px=np.inf)
+    gt = np.genfromtxt(session / "ground_truth.csv", delimiter=",", names=True)
+    vis = np.genfromtxt(session / "truth" / "visibility.csv", delimiter=",", names=True)
+    out_d = {}
+    for part in ("head", "hand"):
+        truth = np.stack([gt[f"{part}_{a}"] for a in "xyz"], axis=1)
+        out_d[part] = np.linalg.norm(getattr(p, f"{part}_mm") - truth, axis=1)
+        out_d[f"{part}_visible"] = (vis[f"{part}_visible_left"] > 0.5) & \
+            (vis[f"{part}_visible_right"] > 0.5)
+    return out_d
+
+
+def _figures(e: dict[str, np.ndarray], part: str) -> tuple[float, float, float]:
+    """Found rate where visible in both views, median and 90th percentile error (mm)."""
+    err = e[part][e[f"{part}_visible"]]
+    found = np.isfinite(err)
+    return float(found.mean()), float(np.median(err[found])), float(np.percentile(err[found], 90))
+
+
+@pytest.fixture(scope="module")
+def sample_run(tmp_path_factory) -> tuple[Path, dict]:
+    """segment + triangulate on the committed sample session with its true cameras."""
+    out = tmp_path_factory.mktemp("s1_out")
+    rig = read_rig(SAMPLE / "truth" / "cameras.yaml")
+    pipeline.run_segment(SAMPLE, out=out, quiet=True, rig=rig)
+    pipeline.run_triangulate(SAMPLE, out=out, quiet=True, rig=rig)
+    return out, _truth_errors(out, SAMPLE)
+
+
+def test_sample_session_artefacts(sample_run) -> None:
+    out, _ = sample_run
+    lines = (out / "segment" / "blobs.csv").read_text().splitlines()
+    assert lines[0] == ",".join(segmentation.BLOBS_COLUMNS)
+    assert len(lines) == 1 + 2 * 96
+    assert lines[1].startswith("0,left,") and lines[2].startswith("0,right,")
+    sil = SilhouetteReader(out / "segment" / "silhouettes.bin")
+    assert len(sil) == 96 and sil.image_size_px == (640, 480)
+    values = set(np.unique(sil.mask(40, "left")))
+    assert values == {0, 1, 2}
+    assert (out / "config.used.yaml").exists()
+
+
+def test_sample_session_never_takes_a_distractor(sample_run) -> None:
+    # The wall's bar, disc and wooden panel are ~1 m behind the subject; the resting right hand
+    # is beside the torso. No head or hand reported may be on the wall or at the right hand.
+    from armcap_cli.synth_scene import draw_scene
+
+    out, _ = sample_run
+    scene = draw_scene(1, 96, "standard")  # the sample's scene (the renderer's own record)
+    p = triangulation.read_points3d(out / "points3d.csv", max_reproj_px=np.inf)
+    right_hand = np.array([scene.to_world(k, scene.body.right_hand) for k in range(96)])
+    for part in ("head", "hand"):
+        pts = getattr(p, f"{part}_mm")
+        seen = np.all(np.isfinite(pts), axis=1)
+        assert seen.sum() > 85, part
+        assert np.all(pts[seen, 2] < scene.wall_z_mm - 500), part
+        assert np.all(np.linalg.norm(pts[seen] - right_hand[seen], axis=1) > 200), part
+
+
+def test_sample_session_acceptance_met(sample_run) -> None:
+    _, e = sample_run
+    found, med, p90 = _figures(e, "head")
+    assert found >= 0.98 and med <= 15
+    found, med, p90 = _figures(e, "hand")
+    assert med <= 15 and p90 <= 30
+
+
+@pytest.mark.xfail(strict=True, reason="known gap: frames 0-13 the forearm hides 17-60 % of the "
+                   "face in the left view (head p90 ~36 mm) and frames 12-17 the hand touches "
+                   "the face (one blob: no hand, 94 %)")
+def test_sample_session_acceptance_gaps(sample_run) -> None:
+    _, e = sample_run
+    assert _figures(e, "head")[2] <= 30 and _figures(e, "hand")[0] >= 0.98
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant,seed", [("easy", 2), ("standard", 2)])
+def test_rendered_session_meets_the_acceptance_figures(tmp_path, settings, variant, seed
+                                                       ) -> None:
+    from armcap_cli.synth_writer import write_session
+
+    session = tmp_path / "s"
+    write_session(session, seed=seed, n_frames=40, variant=variant, image_format="png",
+                  force=True, progress=lambda it, total, desc: it, workers=1, n_views=2)
+    out = tmp_path / "out"
+    rig = read_rig(session / "truth" / "cameras.yaml")
+    pipeline.run_segment(session, out=out, quiet=True, rig=rig)
+    pipeline.run_triangulate(session, out=out, quiet=True, rig=rig)
+    e = _truth_errors(out, session)
+    for part in ("head", "hand"):
+        found, med, p90 = _figures(e, part)
+        assert found >= 0.98 and med <= 15 and p90 <= 30, (part, found, med, p90)
+
+
+def _tiny_session(tmp_path: Path, n_frames: int = 4) -> Path:
+    """The first frames of the sample session, its background and true cameras."""
+    root = tmp_path / "tiny"
+    for cam in ("left", "right"):
+        (root / "frames" / cam).mkdir(parents=True)
+        for k in range(n_frames):
+            shutil.copy(SAMPLE / "frames" / cam / f"{k:06d}.jpg",
+                        root / "frames" / cam / f"{k:06d}.jpg")
+    shutil.copytree(SAMPLE / "background", root / "background")
+    shutil.copy(SAMPLE / "session.yaml", root / "session.yaml")
+    (root / "armcap").mkdir()
+    shutil.copy(SAMPLE / "truth" / "cameras.yaml", root / "armcap" / "calibration.yaml")
+    return root
+
+
+
+def test_painted_distractors_are_rejected_by_shape_and_size(tmp_path, settings) -> None:
+    # Skin patches painted into the frames only (so they are foreground, not room): a bar
+    # (wrong shape), a small disc (wrong size) and a big panel (too big). Results must not move.
+    root = _tiny_session(tmp_path)
+    rig = read_rig(root / "armcap" / "calibration.yaml")
+    pipeline.run_segment(root, quiet=True, rig=rig)
+    clean = (root / "armcap" / "segment" / "blobs.csv").read_text()
+    import cv2
+
+    for cam in ("left", "right"):
+        for k in range(4):
+            path = root / "frames" / cam / f"{k:06d}.jpg"
+            img = cv2.imread(str(path))
+            cv2.rectangle(img, (380, 40), (470, 47), SKIN_BGR, -1)      # bar 90 x 8
+            cv2.circle(img, (420, 300), 8, SKIN_BGR, -1)                # disc, ~200 px
+            cv2.rectangle(img, (520, 40), (639, 460), SKIN_BGR, -1)     # panel ~50 000 px
+            write_image(path.with_suffix(".png"), img)
+            path.unlink()
+    pipeline.run_segment(root, quiet=True, rig=rig)
+    painted = (root / "armcap" / "segment" / "blobs.csv").read_text()
+    for a, b in zip(clean.splitlines()[1:], painted.splitlines()[1:], strict=True):
+        va = np.array([float(x) if x else np.nan for x in a.split(",")[2:8]])
+        vb = np.array([float(x) if x else np.nan for x in b.split(",")[2:8]])
+        assert a.split(",")[-1] == b.split(",")[-1] == "ok"
+        assert np.allclose(va[[0, 1, 3, 4]], vb[[0, 1, 3, 4]], atol=1.0), (a, b)
+
+
+def test_a_frame_without_skin_gets_statuses_and_the_run_goes_on(tmp_path) -> None:
+    root = _tiny_session(tmp_path)
+    for cam in ("left", "right"):
+        bg = root / "background" / f"{cam}.jpg"
+        shutil.copy(bg, root / "frames" / cam / "000002.jpg")   # the empty room: no skin
+    result = CliRunner().invoke(main, ["-q", "triangulate", str(root)])
+    assert result.exit_code == 0, result.output
+    lines = (root / "armcap" / "points3d.csv").read_text().splitlines()
+    assert len(lines) == 5
+    assert lines[3] == "2,,,,,,,,,no_head"
+    assert lines[1].endswith(",ok") and lines[4].endswith(",ok")
+    blobs = (root / "armcap" / "segment" / "blobs.csv").read_text().splitlines()
+    assert blobs[5] == "2,left,,,,,,,no_head"
+    sil = SilhouetteReader(root / "armcap" / "segment" / "silhouettes.bin")
+    assert len(sil) == 4 and not sil.mask(2, "right").any()
+
+
+def test_missing_calibration_is_an_error_that_says_what_to_do(tmp_path) -> None:
+    root = _tiny_session(tmp_path)
+    (root / "armcap" / "calibration.yaml").unlink()
+    result = CliRunner().invoke(main, ["segment", str(root)])
+    assert result.exit_code == 1
+    assert result.output.strip() == (f"Error: {root / 'armcap' / 'calibration.yaml'}: not found; "
+                                     "run `armcap calibrate` first")
+
+
+def test_missing_background_names_the_file(tmp_path) -> None:
+    root = _tiny_session(tmp_path)
+    (root / "background" / "right.jpg").unlink()
+    with pytest.raises(SessionLayoutError, match=r"background/right\.png: missing; background "
+                       "subtraction needs an image of the empty scene from the right camera"):
+        pipeline.run_segment(root, quiet=True)
+    assert not (root / "armcap" / "segment" / "blobs.csv").exists()
+
+
+def test_background_of_another_size_is_an_error(tmp_path) -> None:
+    import cv2
+
+    root = _tiny_session(tmp_path)
+    bg = root / "background" / "left.jpg"
+    cv2.imwrite(str(bg), cv2.resize(cv2.imread(str(bg)), (320, 240)))
+    result = CliRunner().invoke(main, ["segment", str(root)])
+    assert result.exit_code == 1
+    assert "background/left.jpg: 320x240 px but the frames are 640x480" in result.output
+
+
+def test_debug_frame_writes_the_picture(tmp_path) -> None:
+    root = _tiny_session(tmp_path, n_frames=3)
+    result = CliRunner().invoke(main, ["segment", str(root), "--debug-frame", "1"])
+    assert result.exit_code == 0, result.output
+    import cv2
+
+    pic = cv2.imread(str(root / "armcap" / "segment" / "debug_000001.png"))
+    assert pic.shape == (3 * 480, 2 * 640, 3)
+    result = CliRunner().invoke(main, ["segment", str(root), "--debug-frame", "7"])
+    assert result.exit_code == 1 and "--debug-frame 7: the session has 3 frames" in result.output
+
+
+def test_settings_schema_knows_the_new_keys() -> None:
+    keys = config_mod.known_keys()
+    for k in ("segment.open_cells", "segment.pair_max_reproj_px", "segment.reach_tolerance_mm",
+              "segment.min_torso_support", "segment.skin.min_relative_intensity"):
+        assert k in keys
