@@ -39,6 +39,12 @@ STAGE_CODE = {
     "pipeline": "from armcap_cli import pipeline\n"
                 "pipeline.track_session(S, out=O, force=True, quiet=True)",
 }
+# Rendering cost of `armcap synth`, one core: 10 frames (20 images) and 2 calibration views.
+SYNTH_CODE = ("from armcap_cli import synth_writer\n"
+              "synth_writer.write_session(O / 'synth', seed=12345, n_frames=10, "
+              "variant='standard', image_format='png', force=True, "
+              "progress=lambda it, total, desc: it, workers=1, n_views=2)")
+SYNTH_IMAGES = 24
 
 
 def _time_stage(stage: str, session: Path, out: Path) -> tuple[float, float]:
@@ -75,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
             runs = [_time_stage(stage, session, out) for _ in range(max(args.repeat, 1))]
             results[stage] = {"seconds": min(r[0] for r in runs),
                               "peak_rss_mib": max(r[1] for r in runs)}
+        STAGE_CODE["synth"] = SYNTH_CODE
+        synth_s, _ = _time_stage("synth", session, out)
     decode = results["decode"]["seconds"]
     w, h = source.image_size_px
     lines = [f"armcap bench: {args.session} ({n} stereo pairs, {w}x{h}, {source.kind}), "
@@ -86,10 +94,13 @@ def main(argv: list[str] | None = None) -> int:
         ratio = r["seconds"] / decode
         lines.append(f"{stage:<12} {r['seconds']:8.2f} {fps:8.1f} {ratio:9.2f} "
                      f"{r['peak_rss_mib']:9.0f}")
+    lines.append(f"synth: {synth_s / SYNTH_IMAGES:.2f} s per 640x480 image on one core "
+                 f"(scene set-up included; {SYNTH_IMAGES} images in {synth_s:.1f} s)")
     print("\n".join(lines))
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({"session": str(args.session), "pairs": n,
                                      "image_size_px": [w, h], "stages": results,
+                                     "synth_s_per_image": synth_s / SYNTH_IMAGES,
                                      "time": time.strftime("%Y-%m-%d %H:%M:%S"),
                                      "maxrss_self_mib":
                                          resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
