@@ -196,5 +196,30 @@ def evaluate(trajectory: Path, ground_truth: Path, as_json: bool) -> None:
     click.echo(pipeline.run_evaluate(trajectory, ground_truth, as_json=as_json))
 
 
+_RESULTS = click.option("--results", type=click.Path(file_okay=False, path_type=Path),
+                        help="Folder `armcap track` wrote to [default: SESSION/armcap/].")
+
+
+@main.command("render-overlay")
+@click.argument("session", type=click.Path(path_type=Path))
+@click.option("--camera", type=click.Choice(["left", "right", "both"]), default="left",
+              show_default=True, help="View to draw; both = the two side by side.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
+              help="Video file [default: RESULTS/overlay_CAMERA.mp4; .avi if only MJPG works].")
+@_RESULTS
+@click.pass_obj
+@_reports_errors
+def render_overlay(g: Globals, session: Path, camera: str, output: Path | None,
+                   results: Path | None) -> None:
+    """Video of the session with skeleton, elbow circle and silhouette drawn on every frame."""
+    from armcap_cli import pipeline
+
+    summary = pipeline.run_render_overlay(session, camera=camera, output=output,
+                                          results=results, config_file=g.config_file,
+                                          overrides=g.overrides, quiet=g.quiet)
+    if not g.quiet:
+        click.echo(summary)
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

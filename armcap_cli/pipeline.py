@@ -457,3 +457,70 @@ def run_evaluate(trajectory_csv: Path, ground_truth_csv: Path, *, as_json: bool 
     if json_out is not None:
         outputs.write_text(json_out, text + "\n")
     return text if as_json else evaluate_mod.format_report(report)
+
+
+# ---------------------------------------------------------------------------- results: overlay,
+# plots, export (they read what `armcap track` wrote)
+
+
+def _tracked_inputs(session_path: Path, results: Path | None, config_file: Path | None,
+                    overrides: Iterable[str], *, need_rig: bool = True):
+    """Session, settings, results folder, rig, trajectory and ground truth (or None)."""
+    from armcap_cli.errors import StageError
+    from armcap_cli.rig import read_rig
+    from armcap_cli.trajectory import read_csv_trajectory
+
+    session = open_session(session_path)
+    out_dir = Path(results) if results is not None else session.default_out
+    trajectory_csv = out_dir / "trajectory.csv"
+    if not trajectory_csv.exists():
+        raise StageError(f"{trajectory_csv}: not found; run `armcap track {session.root}` "
+                         "first" + (f" (with -o {out_dir})" if results is not None else ""))
+    resolved = resolve_config(session, config_file=config_file, overrides=overrides)
+    rig = read_rig(out_dir / "calibration.yaml") if need_rig else None
+    truth = (read_csv_trajectory(session.ground_truth_csv, ground_truth=True)
+             if session.ground_truth_csv.exists() else None)
+    return session, resolved, out_dir, rig, read_csv_trajectory(trajectory_csv), truth
+
+
+def run_render_overlay(session_path: Path, *, camera: str = "left", output: Path | None = None,
+                       results: Path | None = None, config_file: Path | None = None,
+                       overrides: Iterable[str] = (), quiet: bool = False) -> str:
+    """Write the overlay video of a tracked session (default `<out>/overlay_<camera>.mp4`).
+
+    Frames are streamed from the session one pair at a time into the video writer.
+    """
+    import numpy as np
+
+    from armcap_cli import overlay
+    from armcap_cli.silhouettes import SilhouetteReader
+    from armcap_cli.similarity_store import read_similarity
+
+    session, resolved, out_dir, rig, traj, truth = _tracked_inputs(
+        session_path, results, config_file, overrides)
+    s, source = resolved.settings, frame_source(session)
+    alpha_deg, _, reasons = read_similarity(out_dir / "similarity")
+    silhouettes = SilhouetteReader(out_dir / "segment" / "silhouettes.bin")
+    names = ["left", "right"] if camera == "both" else [camera]
+    cameras = [rig.camera(c) for c in names]
+    rows = {int(f): i for i, f in enumerate(traj.frame)}
+    truth_rows = {} if truth is None else {int(f): i for i, f in enumerate(truth.frame)}
+    sil_frames = set(silhouettes.frames)
+    w, h = source.image_size_px
+    path = Path(output) if output is not None else out_dir / f"overlay_{camera}.mp4"
+    with overlay.VideoSink(path, fps=s.fps, size_px=(w * len(names), h)) as sink:
+        for pair in progress(source, total=len(source), desc="overlay", quiet=quiet):
+            row = rows.get(pair.index)
+            data = overlay.frame_data(
+                traj, row, frame=pair.index, fps=s.fps, truth=truth,
+                truth_row=truth_rows.get(pair.index), alpha_rad=np.radians(alpha_deg),
+                reason=None if row is None or row >= len(reasons) else reasons[row],
+                upper_arm_mm=s.subject.upper_arm_mm, forearm_mm=s.subject.forearm_mm)
+            images = {"left": pair.left_bgr, "right": pair.right_bgr}
+            masks = [silhouettes.mask(pair.index, c) if pair.index in sil_frames
+                     else None for c in names]
+            sink.write(overlay.compose([images[c] for c in names], cameras, names, data, masks))
+    poses = sum(st in ("ok", "reacquired") for st in traj.status)
+    note = "" if sink.path.suffix == path.suffix else f" (not {path.suffix}: no codec for it)"
+    return (f"overlay: {sink.frames} frames ({poses} with a pose), {sink.codec} "
+            f"({sink.fourcc}), {w * len(names)}x{h} px -> {sink.path}{note}")
