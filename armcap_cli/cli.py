@@ -221,5 +221,25 @@ def render_overlay(g: Globals, session: Path, camera: str, output: Path | None,
         click.echo(summary)
 
 
+@main.command()
+@click.argument("session", type=click.Path(path_type=Path))
+@click.option("--format", "fmt", type=click.Choice(["bvh", "trc", "csv-angles"]),
+              required=True, help="BVH skeleton, TRC markers, or a joint-angle CSV.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
+              help="File to write [default: RESULTS/export/arm.bvh, arm.trc or angles.csv].")
+@_RESULTS
+@click.pass_obj
+@_reports_errors
+def export(g: Globals, session: Path, fmt: str, output: Path | None,
+           results: Path | None) -> None:
+    """Export the tracked motion for animation and biomechanics tools (Y up, mm)."""
+    from armcap_cli import pipeline
+
+    summary = pipeline.run_export(session, fmt=fmt, output=output, results=results,
+                                  config_file=g.config_file, overrides=g.overrides)
+    if not g.quiet:
+        click.echo(summary)
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -524,3 +524,35 @@ def run_render_overlay(session_path: Path, *, camera: str = "left", output: Path
     note = "" if sink.path.suffix == path.suffix else f" (not {path.suffix}: no codec for it)"
     return (f"overlay: {sink.frames} frames ({poses} with a pose), {sink.codec} "
             f"({sink.fourcc}), {w * len(names)}x{h} px -> {sink.path}{note}")
+
+
+EXPORT_SUFFIXES = {"bvh": ".bvh", "trc": ".trc", "csv-angles": ".csv"}
+
+
+def run_export(session_path: Path, *, fmt: str, output: Path | None = None,
+               results: Path | None = None, config_file: Path | None = None,
+               overrides: Iterable[str] = ()) -> str:
+    """Export the trajectory as BVH, TRC or a joint-angle CSV (default `<out>/export/arm.*`).
+
+    BVH and TRC need a pose in every frame: frames without one hold the last pose and are
+    listed in `<file>.held.csv` beside the file.
+    """
+    from armcap_cli import export
+
+    session, resolved, out_dir, _, traj, _ = _tracked_inputs(
+        session_path, results, config_file, overrides, need_rig=False)
+    fps = resolved.settings.fps
+    path = Path(output) if output is not None else \
+        out_dir / "export" / f"{'angles' if fmt == 'csv-angles' else 'arm'}{EXPORT_SUFFIXES[fmt]}"
+    if fmt == "csv-angles":
+        outputs.write_text(path, export.angles_csv_text(traj))
+        return f"exported: {len(traj.frame)} frames of joint angles (degrees) -> {path}"
+    filled = export.hold_last_pose(traj)
+    text = (export.bvh_text(traj, filled, fps=fps) if fmt == "bvh" else
+            export.trc_text(traj, filled, fps=fps, file_name=path.name))
+    held_csv = path.with_name(path.stem + ".held.csv")
+    outputs.write_text(held_csv, export.held_frames_csv(traj, filled))
+    outputs.write_text(path, text)
+    units = ("lengths in mm, rotations in degrees (ZYX)" if fmt == "bvh" else "markers in mm")
+    return (f"exported: {len(traj.frame)} frames, {int(filled.held.sum())} held from the last "
+            f"pose (listed in {held_csv.name}), {units}, Y up -> {path}")
