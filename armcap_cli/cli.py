@@ -196,6 +196,21 @@ def evaluate(trajectory: Path, ground_truth: Path, as_json: bool) -> None:
     click.echo(pipeline.run_evaluate(trajectory, ground_truth, as_json=as_json))
 
 
+def _int_list(ctx: click.Context, param: click.Parameter, value: str | None
+              ) -> tuple[int, ...] | None:
+    """Parse '10,40' into (10, 40); a bad item is a usage error (exit 2)."""
+    if value is None:
+        return None
+    try:
+        items = tuple(int(v) for v in value.split(",") if v.strip())
+    except ValueError:
+        raise click.BadParameter(f"{value!r}: give whole numbers separated by commas, "
+                                 "e.g. 10,40") from None
+    if not items or min(items) < 0:
+        raise click.BadParameter(f"{value!r}: give one or more numbers >= 0, e.g. 10,40")
+    return items
+
+
 _RESULTS = click.option("--results", type=click.Path(file_okay=False, path_type=Path),
                         help="Folder `armcap track` wrote to [default: SESSION/armcap/].")
 
@@ -217,6 +232,30 @@ def render_overlay(g: Globals, session: Path, camera: str, output: Path | None,
     summary = pipeline.run_render_overlay(session, camera=camera, output=output,
                                           results=results, config_file=g.config_file,
                                           overrides=g.overrides, quiet=g.quiet)
+    if not g.quiet:
+        click.echo(summary)
+
+
+@main.command()
+@click.argument("session", type=click.Path(path_type=Path))
+@click.option("--frames", callback=_int_list, metavar="N,M,...",
+              help="Frames for the similarity-over-alpha figures [default: two frames with a "
+                   "pose, at 1/3 and 2/3 of the session].")
+@click.option("--widths", callback=_int_list, default="1,3,5", show_default=True,
+              metavar="W,...", help="Arm widths (px) of the similarity curves.")
+@click.option("-o", "--output", type=click.Path(file_okay=False, path_type=Path),
+              help="Folder for the PNG files [default: RESULTS/plots/].")
+@_RESULTS
+@click.pass_obj
+@_reports_errors
+def plot(g: Globals, session: Path, frames: tuple[int, ...] | None, widths: tuple[int, ...],
+         output: Path | None, results: Path | None) -> None:
+    """PNG figures: joint angles, 3-D joint error, similarity over alpha (needs matplotlib)."""
+    from armcap_cli import pipeline
+
+    summary = pipeline.run_plot(session, frames=frames, widths_px=widths, output=output,
+                                results=results, config_file=g.config_file,
+                                overrides=g.overrides)
     if not g.quiet:
         click.echo(summary)
 

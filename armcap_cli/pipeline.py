@@ -526,6 +526,66 @@ def run_render_overlay(session_path: Path, *, camera: str = "left", output: Path
             f"({sink.fourcc}), {w * len(names)}x{h} px -> {sink.path}{note}")
 
 
+def run_plot(session_path: Path, *, frames: Iterable[int] | None = None,
+             widths_px: Iterable[int] = (1, 3, 5), output: Path | None = None,
+             results: Path | None = None, config_file: Path | None = None,
+             overrides: Iterable[str] = ()) -> str:
+    """PNG figures of a tracked session in `<out>/plots/` (or `output`): angles.png,
+    errors.png (with ground truth) and similarity_<frame>.png for each of `frames`."""
+    import numpy as np
+
+    from armcap_cli import plots
+    from armcap_cli.errors import StageError
+    from armcap_cli.silhouettes import SilhouetteReader
+    from armcap_cli.similarity_store import read_similarity
+
+    plots.pyplot()  # before any work: say at once how to get matplotlib
+    session, resolved, out_dir, rig, traj, truth = _tracked_inputs(
+        session_path, results, config_file, overrides)
+    s = resolved.settings
+    folder = Path(output) if output is not None else out_dir / "plots"
+    rows = {int(f): i for i, f in enumerate(traj.frame)}
+    frames = plots.default_frames(traj) if frames is None else list(frames)
+    for f in frames:
+        if f not in rows:
+            raise StageError(f"--frames {f}: trajectory.csv has frames {traj.frame.min()}.."
+                             f"{traj.frame.max()}; choose frames from that range")
+        if traj.status[rows[f]] in ("no_head", "no_hand"):
+            ok = [int(fr) for fr, st in zip(traj.frame, traj.status, strict=True)
+                  if st in plots.tracking.POSE_STATUSES]
+            near = min(ok, key=lambda k: abs(k - f)) if ok else None
+            raise StageError(f"--frames {f}: status {traj.status[rows[f]]}, so no elbow circle "
+                             "to plot" + (f"; the nearest frame with a pose is {near}"
+                                          if near is not None else ""))
+    written = [plots.save_figure(plots.angles_figure(traj, truth, fps=s.fps,
+                                                     limits=s.track.limits),
+                                 folder / "angles.png")]
+    if truth is not None:
+        written.append(plots.save_figure(plots.errors_figure(traj, truth, fps=s.fps),
+                                         folder / "errors.png"))
+    alpha_deg, _, reasons = read_similarity(out_dir / "similarity")
+    alpha_rad = np.radians(alpha_deg)
+    silhouettes = SilhouetteReader(out_dir / "segment" / "silhouettes.bin")
+    sub, widths = s.subject, tuple(widths_px)
+    lengths = dict(upper_arm_mm=sub.upper_arm_mm, forearm_mm=sub.forearm_mm)
+    truth_rows = {} if truth is None else {int(f): i for i, f in enumerate(truth.frame)}
+    for f in frames:
+        i = rows[f]
+        S, H = traj.shoulder_mm[i], traj.hand_mm[i]
+        masks = {c: silhouettes.mask(f, c) for c in ("left", "right")}
+        curves = plots.similarity_curves(S, H, alpha_rad, masks, rig, sub, s.track, widths)
+        t = truth_rows.get(f)
+        true_alpha = (float("nan") if t is None else
+                      plots.alpha_of(truth.elbow_mm[t], S, H, **lengths))
+        fig = plots.similarity_figure(alpha_rad, curves, np.asarray(reasons[i]), frame=f,
+                                      status=traj.status[i], chosen_alpha_rad=traj.alpha_rad[i],
+                                      true_alpha_rad=true_alpha)
+        written.append(plots.save_figure(fig, folder / f"similarity_{f:04d}.png"))
+    skipped = "" if truth is not None else " (no ground_truth.csv: no errors.png)"
+    return f"plots: {len(written)} figures{skipped} -> {folder}/ (" + \
+        ", ".join(p.name for p in written) + ")"
+
+
 EXPORT_SUFFIXES = {"bvh": ".bvh", "trc": ".trc", "csv-angles": ".csv"}
 
 
