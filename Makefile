@@ -16,7 +16,15 @@ $(VENV)/.installed: pyproject.toml
 venv: $(VENV)/.installed
 
 demo: venv
+	$(PY) -m pip install --quiet -e '.[plots]'
 	$(ARMCAP) info $(SAMPLE)
+	$(ARMCAP) track $(SAMPLE) --evaluate
+	$(ARMCAP) render-overlay $(SAMPLE) --camera both
+	$(ARMCAP) plot $(SAMPLE) --frames 10,40
+	$(ARMCAP) export $(SAMPLE) --format bvh
+	@echo "demo outputs (overlay video, plots, BVH):"
+	@ls -1 $(SAMPLE)/armcap/overlay_both.* $(SAMPLE)/armcap/plots/*.png \
+		$(SAMPLE)/armcap/export/arm.bvh
 
 test: venv lint
 	$(ARMCAP) --help > /dev/null
