@@ -82,10 +82,11 @@ class SkinBlobs:
     elongation: np.ndarray    # (B,) float64 ratio of principal axes, >= 1
     fill: np.ndarray          # (B,) float64 area / area of the moment ellipse, ~1 for an ellipse
     intensity: np.ndarray     # (H, W) float32 R+G+B of the image, for the refinement
+    skin_cells: np.ndarray    # (h, w) bool coarse cells that were skin before any opening
 
     def __post_init__(self) -> None:
         for name in ("mask", "labels", "areas_px", "centroids_px", "bboxes_px", "elongation",
-                     "fill", "intensity"):
+                     "fill", "intensity", "skin_cells"):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
 
     def __len__(self) -> int:
@@ -116,12 +117,18 @@ def find_blobs(mask: np.ndarray, *, downsample: int, min_cell_fill: float = 0.5,
     `intensity` (H, W) is R+G+B of the image (for `refine_centroid`); all ones if not given.
     """
     f = int(downsample)
-    coarse = _coarse(mask, f, min_cell_fill)
+    coarse = skin_cells = _coarse(mask, f, min_cell_fill)
     if open_cells:
         # A morphological opening with a cross on the coarse grid: single cells and diagonal
         # chains (a skin-coloured check or stripe of a shirt, noise) go, a face or hand stays.
+        # A component the opening erases completely (a small, far hand) comes back whole.
         cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
-        coarse = cv2.morphologyEx(coarse.astype(np.uint8), cv2.MORPH_OPEN, cross).astype(bool)
+        opened = cv2.morphologyEx(coarse.astype(np.uint8), cv2.MORPH_OPEN, cross).astype(bool)
+        n0, lab0, _ = _connected_components(coarse)
+        survived = np.zeros(n0 + 1, bool)
+        survived[np.unique(lab0[opened])] = True
+        survived[0] = True  # label 0 is "no skin"
+        coarse = opened | ~survived[lab0]
     n, labels, stats = _connected_components(coarse)
     h, w = mask.shape
     ys, xs = np.nonzero(mask)
@@ -152,7 +159,7 @@ def find_blobs(mask: np.ndarray, *, downsample: int, min_cell_fill: float = 0.5,
     return SkinBlobs(mask, labels, f, cnt, np.stack([mx, my], axis=-1).reshape(n, 2),
                      np.stack([x0, y0, x1, y1], axis=-1).astype(np.int64).reshape(n, 4),
                      np.where(empty, np.inf, elong), np.where(empty, 0.0, fill),
-                     intensity.astype(np.float32, copy=False))
+                     intensity.astype(np.float32, copy=False), skin_cells)
 
 
 def shape_fits(blobs: SkinBlobs, shape: BlobShape) -> np.ndarray:
@@ -179,7 +186,9 @@ def refine_centroid(blobs: SkinBlobs, index: int, *, min_relative_intensity: flo
     cy1 = min(-(-y1 // f) + 1, blobs.labels.shape[0])
     lab = blobs.labels[cy0:cy1, cx0:cx1]
     own = (lab == index + 1).astype(np.uint8)
-    grown = cv2.dilate(own, np.ones((3, 3), np.uint8)).astype(bool) & ((lab == 0) | (own > 0))
+    # Empty neighbours only: a cell the opening removed (a check of the collar) is not edge.
+    edge = (lab == 0) & ~blobs.skin_cells[cy0:cy1, cx0:cx1]
+    grown = cv2.dilate(own, np.ones((3, 3), np.uint8)).astype(bool) & (edge | (own > 0))
     cells = np.repeat(np.repeat(grown, f, axis=0), f, axis=1)
     fy0, fx0 = cy0 * f, cx0 * f
     fy1, fx1 = min(cy1 * f, h), min(cx1 * f, w)

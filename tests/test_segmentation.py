@@ -74,15 +74,23 @@ def test_relative_intensity_drops_dark_hair_from_the_centroid() -> None:
     assert area == 30 * 40 and uv[1] == pytest.approx(24.5)
 
 
-def test_open_cells_removes_a_checker_but_keeps_a_solid_blob() -> None:
+def test_open_cells_cuts_a_face_from_checks_and_keeps_a_small_hand() -> None:
     mask = np.zeros((128, 128), bool)
-    yy, xx = np.mgrid[0:64, 0:128]
-    mask[64:] = ((yy // 8 + xx // 8) % 2 == 0)   # skin-coloured checks, one cell each
-    mask[8:48, 40:80] = True                     # a face
+    yy, xx = np.mgrid[0:80, 0:128]
+    mask[48:] = ((yy // 8 + xx // 8) % 2 == 0)   # skin-coloured checks below the chin
+    mask[8:48, 40:80] = True                     # a face touching them
+    mask[2:18, 100:116] = True                   # a small hand: 2x2 cells, erased by opening
     plain = segmentation.find_blobs(mask, downsample=8)
     opened = segmentation.find_blobs(mask, downsample=8, open_cells=True)
-    assert len(opened) == 1 and segmentation.refine_centroid(opened, 0)[1] == 1600
-    assert len(plain) > 1
+    assert plain.areas_px.max() > 2500           # face and checks are one blob
+    face = int(np.argmax(opened.areas_px))
+    uv, area = segmentation.refine_centroid(opened, face)
+    # Checks touching the chin edge-on survive a cross opening: close, not exact.
+    assert abs(area - 1600) < 300 and np.linalg.norm(uv - [59.5, 27.5]) < 4
+    uv_plain, _ = segmentation.refine_centroid(plain, int(np.argmax(plain.areas_px)))
+    assert np.linalg.norm(uv_plain - [59.5, 27.5]) > 10
+    small = [b for b in range(len(opened)) if opened.centroids_px[b][0] > 100]
+    assert len(small) == 1 and segmentation.refine_centroid(opened, small[0])[1] == 256
 
 
 # ---------------------------------------------------------------------------- prediction
