@@ -103,7 +103,6 @@ class SegmentSettings:
     min_cell_fill: float = _spec("a fraction in (0, 1] of a downsampled cell", 0.0, 1.0,
                                  lo_open=True)
     open_cells: bool = _spec("true or false")
-    open_cells: bool = _spec("true or false")
     skin: SkinSettings = _spec("a mapping")
     head: BlobShape = _spec("a mapping")
     hand: BlobShape = _spec("a mapping")

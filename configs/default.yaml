@@ -36,7 +36,6 @@ segment:
   downsample: 8                  # blob labelling runs on the image shrunk by this factor (the paper uses 8)
   min_cell_fill: 0.5             # a downsampled cell is skin when at least this fraction of its pixels are
   open_cells: true               # open the downsampled skin grid with a 3x3 cross (drops skin-coloured checks, stripes, noise)
-  open_cells: true               # open the downsampled skin grid with a 3x3 cross (drops skin-coloured checks, stripes, noise)
   skin:                          # chromatic colours r = R/(R+G+B), g = G/(R+G+B)
     r_min: 0.40                  # below 0.40 pale walls under a warm camera response pass as skin
     r_max: 0.60
