@@ -26,13 +26,13 @@ from armcap_cli.trajectory import Trajectory
 ESTIMATE_BGR = (0, 215, 255)        # amber
 TRUTH_BGR = (255, 255, 255)         # white, dashed
 OUTLINE_ARM_BGR = (255, 160, 0)     # light blue: arm silhouette
-OUTLINE_BODY_BGR = (200, 200, 0)    # teal: silhouette over the head/torso area
+OUTLINE_BODY_BGR = (110, 40, 20)    # navy: silhouette over the head/torso area
 REASON_BGR = {
     tracking.LEGAL: (60, 220, 60),          # green
     tracking.KINEMATIC: (60, 60, 230),      # red
     tracking.COLLISION: (230, 60, 230),     # magenta
     tracking.SPEED: (0, 140, 255),          # orange
-    tracking.ACCEL: (0, 230, 230),          # yellow
+    tracking.ACCEL: (255, 255, 0),          # cyan (yellow would read as the estimate)
     tracking.NOT_TESTED: (150, 150, 150),   # grey
 }
 JOINT_LABELS = ("head", "shoulder", "elbow", "hand")
@@ -139,9 +139,9 @@ def draw_text_box(image: np.ndarray, lines: list[tuple[str, tuple[int, int, int]
 
 
 def legend_lines(*, truth: bool) -> list[tuple[str, tuple[int, int, int]]]:
-    lines = [("estimate (solid)", ESTIMATE_BGR)]
+    lines = [("estimate", ESTIMATE_BGR)]
     if truth:
-        lines.append(("ground truth (dashed)", TRUTH_BGR))
+        lines.append(("ground truth (thin, dashed)", TRUTH_BGR))
     lines.append(("arm silhouette", OUTLINE_ARM_BGR))
     lines.append(("silhouette on head/torso", OUTLINE_BODY_BGR))
     lines += [(f"alpha: {name}", REASON_BGR[code]) for code, name in enumerate(tracking.REASONS)
@@ -187,10 +187,27 @@ def draw_view(frame_bgr: np.ndarray, camera: CameraModel, view: ViewData, *,
         draw_text_box(image, [(text, (80, 80, 255))],
                       origin_px=((image.shape[1] - width) // 2, 8), scale=0.6)
     if legend:
-        lines = legend_lines(truth=view.truth_mm is not None)
-        draw_text_box(image, lines, origin_px=(4, image.shape[0] - 19 * len(lines) - 8),
-                      scale=0.4)
+        draw_legend(image, legend_lines(truth=view.truth_mm is not None))
     return image
+
+
+def draw_legend(image: np.ndarray, entries: list[tuple[str, tuple[int, int, int]]], *,
+                scale: float = 0.4) -> None:
+    """Colour swatches with white labels on a mid-grey box in the bottom-left corner, in place.
+
+    Mid-grey, so that dark (navy) and light (white) swatches both show.
+    """
+    sizes = [cv2.getTextSize(text, _FONT, scale, 1)[0] for text, _ in entries]
+    line_h = max(h for _, h in sizes) + 7
+    w = max(w for w, _ in sizes) + 40
+    h = line_h * len(entries) + 6
+    y0 = max(image.shape[0] - h - 4, 0)
+    box = image[y0:y0 + h, 4:4 + w]
+    box[:] = (box * 0.25 + 85).astype(np.uint8)
+    for k, (text, colour) in enumerate(entries):
+        y = y0 + (k + 1) * line_h - 1
+        cv2.line(image, (10, y - 4), (30, y - 4), colour, 3, cv2.LINE_AA)
+        cv2.putText(image, text, (36, y), _FONT, scale, (255, 255, 255), 1, cv2.LINE_AA)
 
 
 @dataclass(frozen=True)

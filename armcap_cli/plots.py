@@ -21,7 +21,7 @@ from armcap_cli.trajectory import ANGLES, Trajectory
 JOINTS = ("head", "shoulder", "elbow", "hand")
 REASON_COLOURS = {  # matplotlib colours, matching the overlay's
     tracking.KINEMATIC: "tab:red", tracking.COLLISION: "tab:pink", tracking.SPEED: "tab:orange",
-    tracking.ACCEL: "gold", tracking.NOT_TESTED: "0.7"}
+    tracking.ACCEL: "tab:cyan", tracking.NOT_TESTED: "0.7"}
 
 
 def pyplot():
