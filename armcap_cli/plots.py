@@ -116,10 +116,20 @@ def angles_figure(trajectory: Trajectory, truth: Trajectory | None, *, fps: floa
     time_s = _times(trajectory, fps)
     ok = np.array([s in tracking.POSE_STATUSES for s in trajectory.status])
     lims = (limits.theta_s_rad, limits.phi_s_rad, limits.theta_e_rad, limits.phi_e_rad)
+    a = trajectory.angles_rad
+    tol = limits.undefined_within_rad
+    # Where a phi is undefined (session_format.md) its value means little and no limit applies:
+    # drawn thin and pale there, so a swing past a dotted limit reads as what it is.
+    undefined = np.zeros(a.shape, bool)
+    undefined[:, 1] = (a[:, 0] < tol) | (a[:, 0] > np.pi - tol)
+    undefined[:, 3] = (a[:, 0] > np.pi - tol) | (a[:, 2] < tol)
     fig, axes = plt.subplots(4, 1, figsize=(9, 8.5), sharex=True, layout="constrained")
     for k, (ax, name) in enumerate(zip(axes, ANGLES, strict=True)):
         _pose_gaps(ax, time_s, ok, label=k == 0)
-        ax.plot(time_s, np.degrees(trajectory.angles_rad[:, k]), color="tab:blue", lw=1.6,
+        deg = np.degrees(a[:, k])
+        ax.plot(time_s, deg, color="tab:blue", lw=0.8, alpha=0.5,
+                label="estimate, phi undefined" if k == 3 and undefined[:, k].any() else None)
+        ax.plot(time_s, np.where(undefined[:, k], np.nan, deg), color="tab:blue", lw=1.6,
                 label="estimate")
         if truth is not None:
             t_truth = truth.frame / fps
@@ -131,6 +141,8 @@ def angles_figure(trajectory: Trajectory, truth: Trajectory | None, *, fps: floa
         ax.grid(alpha=0.3)
     axes[0].plot([], [], color="tab:red", lw=0.8, ls=":", label="Table 1 limits")
     axes[0].legend(loc="upper right", fontsize=8, ncol=4)
+    if undefined[:, 3].any():
+        axes[3].legend(loc="upper left", fontsize=8)
     axes[-1].set_xlabel("time (s)")
     fig.suptitle("Joint angles (session_format.md convention)")
     return fig
