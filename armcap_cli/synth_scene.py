@@ -346,8 +346,11 @@ def _board_poses(rng: np.random.Generator, rig: StereoRig, board: Checkerboard, 
             inside = (uv[..., 0] > 12) & (uv[..., 0] < w - 12) & (uv[..., 1] > 12) \
                 & (uv[..., 1] < h - 12)
             if want_out:
-                ok = inside[0].all() != inside[1].all() and min(inside[0].mean(),
-                                                                inside[1].mean()) > 0.4
+                # Fully seen by one camera, and at least a tenth of the inner corners truly off
+                # the other's image (not merely near its edge): no detector can use that pair.
+                off = (uv[..., 0] < 0) | (uv[..., 0] >= w) | (uv[..., 1] < 0) | (uv[..., 1] >= h)
+                ok = bool(inside.all(axis=1).any() and (off.mean(axis=1) >= 0.1).any()
+                          and inside.mean(axis=1).min() > 0.4)
             else:
                 ok = bool(inside.all())
             if ok:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
+import multiprocessing
 import os
 import shutil
 from collections.abc import Callable, Iterable, Iterator
@@ -145,7 +146,9 @@ def _pool(workers: int, scene: Scene, rays: dict, image_format: str):
         _init_worker(scene, rays, image_format)
         yield None
         return
-    with ProcessPoolExecutor(workers, initializer=_init_worker,
+    # Not fork: a process that has already used OpenCV's thread pool can deadlock its children.
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver"),
+                             initializer=_init_worker,
                              initargs=(scene, rays, image_format)) as pool:
         yield pool
 
