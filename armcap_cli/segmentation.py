@@ -186,9 +186,8 @@ def refine_centroid(blobs: SkinBlobs, index: int, *, min_relative_intensity: flo
     cy1 = min(-(-y1 // f) + 1, blobs.labels.shape[0])
     lab = blobs.labels[cy0:cy1, cx0:cx1]
     own = (lab == index + 1).astype(np.uint8)
-    # Empty neighbours only: a cell the opening removed (a check of the collar) is not edge.
-    edge = (lab == 0) & ~blobs.skin_cells[cy0:cy1, cx0:cx1]
-    grown = cv2.dilate(own, np.ones((3, 3), np.uint8)).astype(bool) & (edge | (own > 0))
+    # Empty neighbours include cells the opening removed: the corners of a face go with them.
+    grown = cv2.dilate(own, np.ones((3, 3), np.uint8)).astype(bool) & ((lab == 0) | (own > 0))
     cells = np.repeat(np.repeat(grown, f, axis=0), f, axis=1)
     fy0, fx0 = cy0 * f, cx0 * f
     fy1, fx1 = min(cy1 * f, h), min(cx1 * f, w)
