@@ -28,17 +28,18 @@ class Variant:
     flicker: float                         # per-frame brightness gain spread (fraction)
     tilt_max_deg: float                    # body lean / turn away from frontoparallel
     sway_mm: float                         # slow body sway amplitude
+    hand_may_cover_face: bool              # occlusion: may the hand pass in front of the face?
     motion: motion.MotionStyle = field(compare=False)
 
 
 VARIANTS = {
-    "easy": Variant("easy", (40, 44), (34, 38), 0.0, 1.5, 0.01, 0.0, 0.0,
+    "easy": Variant("easy", (40, 44), (34, 38), 0.0, 1.5, 0.01, 0.0, 0.0, False,
                     motion.MotionStyle(0.45, (2, 8), ("front", "raised"),
                                        ("free", "side", "raised"))),
-    "standard": Variant("standard", (46, 54), (40, 46), 0.12, 2.5, 0.03, 1.5, 6.0,
+    "standard": Variant("standard", (46, 54), (40, 46), 0.12, 2.5, 0.03, 1.5, 6.0, False,
                         motion.MotionStyle(0.65, (0, 6), ("front", "raised", "side"),
                                            ("free", "front", "raised", "side"))),
-    "hard": Variant("hard", (56, 64), (50, 56), 0.25, 4.0, 0.05, 3.0, 12.0,
+    "hard": Variant("hard", (56, 64), (50, 56), 0.25, 4.0, 0.05, 3.0, 12.0, True,
                     motion.MotionStyle(0.85, (0, 3), ("front", "raised", "face", "front"),
                                        ("free", "front", "raised", "face"))),
 }
@@ -405,8 +406,16 @@ def draw_scene(seed: int, n_frames: int, variant_name: str, *, fps: float = 30.0
     model = subject_model(b, np.zeros(3))
 
     def collides(angles: np.ndarray) -> np.ndarray:
+        """Poses the motion must avoid: the arm inside torso or head, and (unless the variant
+        allows that occlusion) the hand in front of the face."""
         S, E, H = joints_local(angles)
-        return body.arm_collides(S, E, H, np.zeros(3), model, step_mm=10.0)
+        bad = body.arm_collides(S, E, H, np.zeros(3), model, step_mm=10.0)
+        if not variant.hand_may_cover_face:
+            c = b.head_centre
+            bad = bad | ((np.abs(H[..., 0] - c[0]) < b.head_radii[0] + 70)
+                         & (np.abs(H[..., 1] - c[1]) < b.head_height / 2 + 70)
+                         & (H[..., 2] < c[2]))
+        return bad
 
     layout = motion.BodyLayout(b.torso_centre, b.torso_radii, b.torso_height)
     angles = motion.plan_motion(rng, n_frames, fps, limits=TABLE1,

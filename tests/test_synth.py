@@ -208,3 +208,16 @@ def test_session_yaml_matches_the_rendered_body() -> None:
     assert np.abs(offset - data["subject"]["shoulder_from_head_mm"]).max() < 20.0
     lengths = np.linalg.norm(_joint(gt, "elbow") - _joint(gt, "shoulder"), axis=1)
     assert np.allclose(lengths, data["subject"]["upper_arm_mm"], atol=0.01)
+
+
+def test_hand_covers_the_face_only_where_the_variant_allows(scene) -> None:
+    b = scene.body
+    _, _, H = _arm(scene)
+    Hb = (H - scene.body_origin_mm) @ scene.R_world_from_body
+    c = b.head_centre
+    before_face = ((np.abs(Hb[:, 0] - c[0]) < b.head_radii[0] + 70)
+                   & (np.abs(Hb[:, 1] - c[1]) < b.head_height / 2 + 70) & (Hb[:, 2] < c[2]))
+    if not scene.variant.hand_may_cover_face:
+        assert not before_face.any()
+    else:
+        assert scene.variant.name == "hard"
