@@ -218,19 +218,12 @@ def test_sample_session_never_takes_a_distractor(sample_run) -> None:
 
 
 def test_sample_session_acceptance_met(sample_run) -> None:
+    # Issue 4: found in >= 98 % of the frames where visible in both views, 3-D error median
+    # <= 15 mm and 90th percentile <= 30 mm, for head and hand.
     _, e = sample_run
-    found, med, p90 = _figures(e, "head")
-    assert found >= 0.98 and med <= 15
-    found, med, p90 = _figures(e, "hand")
-    assert med <= 15 and p90 <= 30
-
-
-@pytest.mark.xfail(strict=True, reason="known gap: frames 0-13 the forearm hides 17-60 % of the "
-                   "face in the left view (head p90 ~36 mm) and frames 12-17 the hand touches "
-                   "the face (one blob: no hand, 94 %)")
-def test_sample_session_acceptance_gaps(sample_run) -> None:
-    _, e = sample_run
-    assert _figures(e, "head")[2] <= 30 and _figures(e, "hand")[0] >= 0.98
+    for part in ("head", "hand"):
+        found, med, p90 = _figures(e, part)
+        assert found >= 0.98 and med <= 15 and p90 <= 30, (part, found, med, p90)
 
 
 @pytest.mark.slow
@@ -285,7 +278,7 @@ def test_painted_distractors_are_rejected_by_shape_and_size(tmp_path, settings) 
             img = cv2.imread(str(path))
             cv2.rectangle(img, (380, 40), (470, 47), SKIN_BGR, -1)      # bar 90 x 8
             cv2.circle(img, (420, 300), 8, SKIN_BGR, -1)                # disc, ~200 px
-            cv2.rectangle(img, (520, 40), (639, 460), SKIN_BGR, -1)     # panel ~50 000 px
+            cv2.rectangle(img, (0, 0), (110, 330), SKIN_BGR, -1)        # panel ~37 000 px
             write_image(path.with_suffix(".png"), img)
             path.unlink()
     pipeline.run_segment(root, quiet=True, rig=rig)
