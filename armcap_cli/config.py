@@ -113,6 +113,7 @@ class SegmentSettings:
     min_torso_support: float = _spec("a fraction in [0, 1]", 0.0, 1.0)
     reach_tolerance_mm: float = _spec("a length in mm >= 0", 0.0, None)
     background_threshold: float = _positive("difference in grey levels")
+    skin_change_threshold: float = _positive("difference in grey levels")
     closing_kernel_px: int = _spec("a whole number in [1, 99]", 1, 99)
     roi_margin_mm: float = _spec("a length in mm >= 0", 0.0, None)
     body_mask_margin_px: float = _spec("a length in px >= 0", 0.0, None)

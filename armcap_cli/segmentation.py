@@ -287,13 +287,22 @@ def brightness_gain(frame_bgr: np.ndarray, background_bgr: np.ndarray, *, step: 
     return gain
 
 
-def foreground_mask(frame_bgr: np.ndarray, background_bgr: np.ndarray, *, threshold: float,
-                    closing_kernel_px: int) -> np.ndarray:
-    """(H, W) bool silhouette: |frame - gain * background| above `threshold` in any channel,
-    after the brightness gain is undone, then closed with an elliptic kernel (paper 3.4)."""
+def background_difference(frame_bgr: np.ndarray, background_bgr: np.ndarray) -> np.ndarray:
+    """(H, W) float32 max over channels of |frame - gain * background|, grey levels, after the
+    global brightness gain is undone."""
     gain = brightness_gain(frame_bgr, background_bgr).astype(np.float32)
     diff = np.abs(frame_bgr.astype(np.float32) - background_bgr.astype(np.float32) * gain)
-    fg = (diff.max(axis=-1) > threshold).astype(np.uint8)
+    return diff.max(axis=-1)
+
+
+def foreground_mask(frame_bgr: np.ndarray, background_bgr: np.ndarray, *, threshold: float,
+                    closing_kernel_px: int, difference: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) bool silhouette: |frame - gain * background| above `threshold` in any channel,
+    after the brightness gain is undone, then closed with an elliptic kernel (paper 3.4).
+    `difference` is `background_difference(frame_bgr, background_bgr)` if already computed."""
+    if difference is None:
+        difference = background_difference(frame_bgr, background_bgr)
+    fg = (difference > threshold).astype(np.uint8)
     if closing_kernel_px > 1:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
                                            (closing_kernel_px, closing_kernel_px))
@@ -547,13 +556,17 @@ def prepare_background(background_bgr: np.ndarray, skin: SkinSettings) -> Backgr
     return Background(background_bgr, skin_mask(background_bgr, skin))
 
 
-def subject_skin(frame_skin: np.ndarray, background: Background, foreground: np.ndarray
+def subject_skin(frame_skin: np.ndarray, background: Background, changed: np.ndarray
                  ) -> np.ndarray:
     """Skin of the subject: skin pixels of the frame, less those that were skin-coloured in the
-    empty room and have not changed (a hand next to a wooden panel is then not one blob with
+    empty room and have not `changed` (a hand next to a wooden panel is then not one blob with
     it). Skin where the room was not skin-coloured is kept even if background subtraction
-    missed it."""
-    return frame_skin & ~(background.skin & ~foreground)
+    missed it.
+
+    `changed` should be a difference from the background at the camera's noise level, not the
+    silhouette's threshold: a hand in front of a panel of its own colour differs from it only
+    by its shading, often by less than the silhouette threshold."""
+    return frame_skin & ~(background.skin & ~changed)
 
 
 def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
@@ -584,14 +597,17 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     """
     seg = settings
     size = rig.image_size_px
-    fg = tuple(foreground_mask(f, b, threshold=seg.background_threshold,
-                               closing_kernel_px=seg.closing_kernel_px)
-               for f, b in zip(frames_bgr, (b.bgr for b in backgrounds), strict=True))
-    blobs = tuple(find_blobs(subject_skin(skin_mask(f, seg.skin), b, m),
+    diffs = tuple(background_difference(f, b.bgr)
+                  for f, b in zip(frames_bgr, backgrounds, strict=True))
+    fg = tuple(foreground_mask(f, b.bgr, threshold=seg.background_threshold,
+                               closing_kernel_px=seg.closing_kernel_px, difference=d)
+               for f, b, d in zip(frames_bgr, backgrounds, diffs, strict=True))
+    blobs = tuple(find_blobs(subject_skin(skin_mask(f, seg.skin), b,
+                                          d > seg.skin_change_threshold),
                              downsample=seg.downsample, min_cell_fill=seg.min_cell_fill,
                              open_cells=seg.open_cells,
                              intensity=frame_intensity(f))
-                  for f, b, m in zip(frames_bgr, backgrounds, fg, strict=True))
+                  for f, b, d in zip(frames_bgr, backgrounds, diffs, strict=True))
     kw = dict(margin_px=seg.search_margin_px, growth=seg.search_growth)
     head_win = tuple(search_window(t, frame, size, **kw) for t in state.head)
     hand_win = tuple(search_window(t, frame, size, **kw) for t in state.hand)
