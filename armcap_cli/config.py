@@ -146,7 +146,7 @@ class TrackSettings:
     alpha_step_rad: float = _spec("an angle in degrees in (0, 30]", 0.0, math.pi / 6,
                                   lo_open=True)
     arm_width_px: int = _spec("a whole number in [1, 99]", 1, 99)
-    peak: Literal["exhaustive", "slope"] = _spec("a peak-search method")
+    peak: Literal["sequence", "exhaustive", "slope"] = _spec("a peak-search method")
     limits: AngleLimits = _spec("a mapping")
     max_speed_rad_s: float = _positive("angular speed in deg/s")
     max_accel_rad_s2: float = _positive("angular acceleration in deg/s^2")

@@ -327,24 +327,46 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, *, quiet: b
     alphas = tracking.alpha_grid(s.track.alpha_step_rad)
     curves = SimilarityWriter(out_dir / "similarity", len(points), alphas)
     counts: Counter[str] = Counter()
-    history = tracking.History()
+    def observations():
+        for i in range(len(points)):
+            frame = int(points.frames[i])
+            yield (frame, frame / s.fps, points.head_mm[i], points.hand_mm[i],
+                   {c: silhouettes.mask(frame, c) for c in cams})
+
+    def causal():
+        history = tracking.History()
+        for frame, t, head, hand, masks in progress(observations(), total=len(points),
+                                                    desc="track", quiet=quiet):
+            result, curve, history = tracking.track_frame(frame, t, head, hand, masks, rig,
+                                                          s.subject, s.track, history)
+            yield result, curve
+
+    def sequence():
+        # Two passes: candidates and their similarities per frame (small: two arrays of the
+        # alpha grid each), then the best path over the whole session.
+        from armcap_cli import smoothing
+
+        cands = [tracking.frame_candidates(frame, t, head, hand, masks, rig, s.subject, s.track)
+                 for frame, t, head, hand, masks in progress(
+                     observations(), total=len(points), desc="track", quiet=quiet)]
+        choices, reasons = smoothing.smooth(cands, s.track)
+        for c, ch, r in zip(cands, choices, reasons, strict=True):
+            yield (tracking.result_for(c, ch.index, ch.offset, status=ch.status, note=ch.note),
+                   tracking.Curve(c.score, r, c.circle))
+
     try:
         with trajectory_writer(out_dir / "trajectory.csv") as rows, \
                 outputs.atomic_path(out_dir / "track_log.csv") as log_tmp, \
                 open(log_tmp, "w", newline="", encoding="utf-8") as log_file:
             log = csv.writer(log_file, lineterminator="\n")
             log.writerow(["frame", "status", "note", *(f"n_{r}" for r in tracking.REASONS)])
-            for i in progress(range(len(points)), total=len(points), desc="track", quiet=quiet):
-                frame = int(points.frames[i])
-                masks = {c: silhouettes.mask(frame, c) for c in cams}
-                result, curve, history = tracking.track_frame(
-                    frame, frame / s.fps, points.head_mm[i], points.hand_mm[i], masks, rig,
-                    s.subject, s.track, history)
+            for i, (result, curve) in enumerate(sequence() if s.track.peak == "sequence"
+                                                else causal()):
                 rows.writerow(result_row(result))
                 curves.write(i, curve)
                 counts[result.status] += 1
                 tally = [int((curve.reason == k).sum()) for k in range(len(tracking.REASONS))]
-                log.writerow([frame, result.status, result.note, *tally])
+                log.writerow([result.frame, result.status, result.note, *tally])
         curves.commit()
     except BaseException:
         curves.abort()

@@ -318,10 +318,33 @@ def _empty(frame: int, time_s: float, status: str, head: np.ndarray, shoulder: n
             Curve(np.full(n_alpha, np.nan, np.float32), np.full(n_alpha, reason, np.uint8)))
 
 
-def track_frame(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndarray,
-                silhouettes: dict[str, np.ndarray], rig: StereoRig, subject: Subject,
-                settings: TrackSettings, history: History) -> tuple[FrameResult, Curve, History]:
-    """Estimate the arm pose of one frame.
+@dataclass(frozen=True)
+class Candidates:
+    """One frame's elbow candidates after the static constraints, scored against the images."""
+
+    frame: int
+    time_s: float
+    status: str               # OK when there are candidates to choose from, else the reason
+    note: str
+    head_mm: np.ndarray       # (3,)
+    shoulder_mm: np.ndarray   # (3,)
+    hand_mm: np.ndarray       # (3,)
+    circle: Circle | None
+    alphas: np.ndarray        # (A,)
+    reason: np.ndarray        # (A,) uint8: LEGAL, KINEMATIC, COLLISION or NOT_TESTED
+    score: np.ndarray         # (A,) float32 similarity, NaN where not scored
+
+    def directions(self) -> np.ndarray:
+        """Unit directions (A, 2, 3) of upper arm and forearm for every alpha."""
+        elbows = circle_points(self.circle, self.alphas)
+        return body.segment_directions(np.broadcast_to(self.shoulder_mm, elbows.shape), elbows,
+                                       np.broadcast_to(self.hand_mm, elbows.shape))
+
+
+def frame_candidates(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndarray,
+                     silhouettes: dict[str, np.ndarray], rig: StereoRig, subject: Subject,
+                     settings: TrackSettings) -> Candidates:
+    """Elbow circle, Table 1 and collision constraints, and equation 13 for every legal alpha.
 
     Parameters
     ----------
@@ -329,63 +352,42 @@ def track_frame(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndar
         Triangulated head point and hand centre, world (left camera) frame; NaN if not found.
     silhouettes : {"left"|"right": (H, W) uint8}
         Arm silhouettes (0 background, 1 arm, 2 head/torso area) of the cameras to match in.
-    history : History
-        Earlier estimates, for the velocity and acceleration limits.
-
-    Returns
-    -------
-    The frame's result, its similarity curve, and the history for the next frame.
     """
     alphas = alpha_grid(settings.alpha_step_rad)
     n_alpha = len(alphas)
     head = np.asarray(head_mm, float)
     hand = np.asarray(hand_mm, float)
-    history = history.usable(time_s)
+    untested = np.full(n_alpha, NOT_TESTED, np.uint8)
+    no_score = np.full(n_alpha, np.nan, np.float32)
+
+    def failed(status: str, shoulder, hand_, note="", reason=untested, circle=None):
+        return Candidates(frame, time_s, status, note, head if status != NO_HEAD else _nan3(),
+                          shoulder, hand_, circle, alphas, reason, no_score)
+
     if not np.all(np.isfinite(head)):
-        return (*_empty(frame, time_s, NO_HEAD, _nan3(), _nan3(),
-                        hand if np.all(np.isfinite(hand)) else _nan3(), n_alpha), history)
+        return failed(NO_HEAD, _nan3(), hand if np.all(np.isfinite(hand)) else _nan3())
     shoulder = body.shoulder_from_head(head, subject)
     if not np.all(np.isfinite(hand)):
-        return (*_empty(frame, time_s, NO_HAND, head, shoulder, _nan3(), n_alpha), history)
+        return failed(NO_HAND, shoulder, _nan3())
     circle = elbow_circle(shoulder, hand, upper_arm_mm=subject.upper_arm_mm,
                           forearm_mm=subject.forearm_mm)
     if circle is None:
-        result, curve = _empty(frame, time_s, NO_LEGAL_POSE, head, shoulder, hand, n_alpha,
-                               "hand too close to the shoulder for the arm", KINEMATIC)
-        return result, curve, history
+        return failed(NO_LEGAL_POSE, shoulder, hand, "hand too close to the shoulder for the arm",
+                      np.full(n_alpha, KINEMATIC, np.uint8))
     elbows = circle_points(circle, alphas)
     S = np.broadcast_to(shoulder, elbows.shape)
     Hh = np.broadcast_to(hand, elbows.shape)
-    angles = body.joints_to_angles(S, elbows, Hh)
     reason = np.full(n_alpha, LEGAL, np.uint8)
-    reason[~body.within_limits(angles, settings.limits)] = KINEMATIC
+    reason[~body.within_limits(body.joints_to_angles(S, elbows, Hh), settings.limits)] = KINEMATIC
     collide = body.arm_collides(S, elbows, Hh, head, subject, step_mm=settings.collision_step_mm)
     reason[(reason == LEGAL) & collide] = COLLISION
-    directions = body.segment_directions(S, elbows, Hh)
-    temporal = temporal_reasons(directions, time_s, history,
-                                max_speed_rad_s=settings.max_speed_rad_s,
-                                max_accel_rad_s2=settings.max_accel_rad_s2,
-                                tolerance_rad=settings.temporal_tolerance_rad)
-    static_ok = reason == LEGAL
-    reason[static_ok] = temporal[static_ok]
-    status, note = OK, "stretched" if circle.stretched else ""
     legal = reason == LEGAL
-    if not legal.any() and static_ok.any():
-        # Lost the thread (a bad estimate or a gap): relax the temporal limits and re-acquire.
-        no_accel = static_ok & (temporal != SPEED)
-        legal = no_accel if no_accel.any() else static_ok
-        status = REACQUIRED
-        note = "relaxed acceleration" if no_accel.any() else "relaxed speed and acceleration"
-    score = np.full(n_alpha, np.nan, np.float32)
     if not legal.any():
-        result, _ = _empty(frame, time_s, NO_LEGAL_POSE, head, shoulder, hand, n_alpha,
-                           "no alpha passes the kinematic and collision constraints")
-        return result, Curve(score, reason, circle), history
-    # Score every alpha that passes the static constraints, for plots; choose among the legal.
-    scored = static_ok if static_ok.any() else legal
-    samples = arm_samples(shoulder, elbows[scored], hand, settings.samples_per_segment)
+        return failed(NO_LEGAL_POSE, shoulder, hand,
+                      "no alpha passes the kinematic and collision constraints", reason, circle)
+    samples = arm_samples(shoulder, elbows[legal], hand, settings.samples_per_segment)
     cams = ("left", "right") if settings.cameras == "both" else (settings.cameras,)
-    total = np.zeros(int(scored.sum()))
+    total = np.zeros(int(legal.sum()))
     for cam in cams:
         camera = rig.camera(cam)
         depth_mm = geometry.to_camera(hand, camera.R_cam_from_world, camera.t_cam_from_world_mm)[2]
@@ -395,22 +397,76 @@ def track_frame(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndar
                                    soft_radius_px=soft)
         total += silhouette_similarity(camera.project(samples), values,
                                        width_px=settings.arm_width_px)
-    score[scored] = total / len(cams)
-    objective = np.where(np.isfinite(score), score, -np.inf)
+    score = no_score.copy()
+    score[legal] = total / len(cams)
+    return Candidates(frame, time_s, OK, "stretched" if circle.stretched else "", head, shoulder,
+                      hand, circle, alphas, reason, score)
+
+
+def result_for(c: Candidates, index: int | None, offset: float = 0.0, *,
+               status: str | None = None, note: str | None = None) -> FrameResult:
+    """The FrameResult of candidates `c` with alpha index `index` (+ sub-step offset) chosen."""
+    status = c.status if status is None else status
+    note = c.note if note is None else note
+    if index is None or status not in POSE_STATUSES:
+        return FrameResult(c.frame, c.time_s, status, c.head_mm, c.shoulder_mm, _nan3(),
+                           c.hand_mm, np.full(4, np.nan), math.nan, math.nan, note)
+    n = len(c.alphas)
+    alpha = float(body.wrap_angle(c.alphas[index] + offset * (2 * np.pi / n)))
+    elbow = circle_points(c.circle, np.array([alpha]))[0]
+    return FrameResult(c.frame, c.time_s, status, c.head_mm, c.shoulder_mm, elbow, c.hand_mm,
+                       body.joints_to_angles(c.shoulder_mm, elbow, c.hand_mm), alpha,
+                       float(c.score[index]), note)
+
+
+def prior_penalty(alphas: np.ndarray, previous_alpha_rad: float, weight: float) -> np.ndarray:
+    """A weak pull towards the last alpha: decides between equally good matches (an arm in front
+    of the torso) without overruling a clearly better one."""
+    return weight * 0.5 * (1 - np.cos(alphas - previous_alpha_rad))
+
+
+def track_frame(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndarray,
+                silhouettes: dict[str, np.ndarray], rig: StereoRig, subject: Subject,
+                settings: TrackSettings, history: History) -> tuple[FrameResult, Curve, History]:
+    """Estimate the arm pose of one frame from its candidates and the earlier estimates.
+
+    The causal tracker (`track.peak` exhaustive or slope): velocity and acceleration limits
+    against `history`, relaxed (status `reacquired`) when they leave nothing.
+
+    Returns
+    -------
+    The frame's result, its similarity curve, and the history for the next frame.
+    """
+    cand = frame_candidates(frame, time_s, head_mm, hand_mm, silhouettes, rig, subject, settings)
+    history = history.usable(time_s)
+    if cand.status != OK:
+        return result_for(cand, None), Curve(cand.score, cand.reason, cand.circle), history
+    static_ok = cand.reason == LEGAL
+    temporal = temporal_reasons(cand.directions(), time_s, history,
+                                max_speed_rad_s=settings.max_speed_rad_s,
+                                max_accel_rad_s2=settings.max_accel_rad_s2,
+                                tolerance_rad=settings.temporal_tolerance_rad)
+    reason = cand.reason.copy()
+    reason[static_ok] = temporal[static_ok]
+    status, note = OK, cand.note
+    legal = reason == LEGAL
+    if not legal.any():
+        # Lost the thread (a bad estimate or a gap): relax the temporal limits and re-acquire.
+        no_accel = static_ok & (temporal != SPEED)
+        legal = no_accel if no_accel.any() else static_ok
+        status = REACQUIRED
+        note = "relaxed acceleration" if no_accel.any() else "relaxed speed and acceleration"
+    objective = np.where(np.isfinite(cand.score), cand.score, -np.inf)
     if math.isfinite(history.alpha_rad) and settings.prior_weight > 0:
-        # A weak pull towards the last alpha: decides between equally good matches (an arm in
-        # front of the torso) without overruling a clearly better one.
-        objective = objective - settings.prior_weight * 0.5 * (1 - np.cos(alphas -
-                                                                          history.alpha_rad))
-    i, offset = find_peak(objective, legal, method=settings.peak,
-                          plateau=settings.plateau_tolerance)
-    alpha = float(body.wrap_angle(alphas[i] + offset * (2 * np.pi / n_alpha)))
-    elbow = circle_points(circle, np.array([alpha]))[0]
-    result = FrameResult(frame, time_s, status, head, shoulder, elbow, hand,
-                         body.joints_to_angles(shoulder, elbow, hand), alpha, float(score[i]),
-                         note)
-    new_history = history.push(time_s, body.segment_directions(shoulder, elbow, hand), alpha)
-    return result, Curve(score, reason, circle), new_history
+        objective = objective - prior_penalty(cand.alphas, history.alpha_rad,
+                                              settings.prior_weight)
+    method = "exhaustive" if settings.peak == "sequence" else settings.peak
+    i, offset = find_peak(objective, legal, method=method, plateau=settings.plateau_tolerance)
+    result = result_for(cand, i, offset, status=status, note=note)
+    new_history = history.push(time_s, body.segment_directions(result.shoulder_mm,
+                                                               result.elbow_mm, result.hand_mm),
+                               result.alpha_rad)
+    return result, Curve(cand.score, reason, cand.circle), new_history
 
 
 def naive_elbow(shoulder_mm: np.ndarray, hand_mm: np.ndarray, *, upper_arm_mm: float,

@@ -73,7 +73,7 @@ track:
   cameras: both                  # both | left | right: silhouettes used for matching
   alpha_step_deg: 2.0            # elbow-circle grid step
   arm_width_px: 1                # width of the synthesised arm in equation 13 (the paper: 1 suffices)
-  peak: exhaustive               # exhaustive (argmax over the legal grid) | slope (the paper's climb from the arc's middle)
+  peak: sequence                 # sequence (best legal path over the session) | exhaustive (argmax per frame) | slope (the paper's climb from the arc's middle)
   limits:                        # Table 1, the contract's convention
     theta_s_deg: [0, 180]
     phi_s_deg: [-45, 135]
@@ -88,5 +88,5 @@ track:
   body_region_value: 0.5         # score of a silhouette pixel inside the head/torso area (arm or body: unknown)
   plateau_tolerance: 0.0         # similarities this close to the maximum count as its flat top (exhaustive peak)
   match: soft                    # soft (arm pixels score by depth inside the silhouette) | binary (equation 13 as printed)
-  arm_radius_mm: 45              # sleeve radius for the soft match: the depth at which an arm pixel scores 1
+  arm_radius_mm: 50              # sleeve radius for the soft match: the depth at which an arm pixel scores 1
   prior_weight: 0.2              # weak pull of the objective towards the previous frame's alpha (0 = none)
