@@ -14,7 +14,7 @@ fail the reach and torso tests in 3-D even where their image size or shape would
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -170,7 +170,27 @@ def shape_fits(blobs: SkinBlobs, shape: BlobShape) -> np.ndarray:
 
 def refine_centroid(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
                     ) -> tuple[np.ndarray, float]:
-    """Centre of mass (2,) px and area px of blob `index` at full resolution in its window.
+    """Centre of mass (2,) px and area px of blob `index` at full resolution in its window
+    (see `blob_pixels`)."""
+    xs, ys = blob_pixels(blobs, index, min_relative_intensity=min_relative_intensity)
+    if ys.size == 0:
+        return blobs.centroids_px[index].copy(), float(blobs.areas_px[index])
+    return np.array([xs.mean(), ys.mean()]), float(ys.size)
+
+
+def blob_extent(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
+                ) -> np.ndarray:
+    """(4,) float64 u0, v0, u1, v1 (inclusive) of the pixels `refine_centroid` averages."""
+    xs, ys = blob_pixels(blobs, index, min_relative_intensity=min_relative_intensity)
+    if ys.size == 0:
+        x0, y0, x1, y1 = blobs.bboxes_px[index]
+        return np.array([x0, y0, x1 - 1, y1 - 1], np.float64)
+    return np.array([xs.min(), ys.min(), xs.max(), ys.max()], np.float64)
+
+
+def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Full-resolution skin pixels (xs, ys) (N,) int64 of blob `index` in its window.
 
     The window is the blob's box grown by one coarse cell; it takes the skin pixels of the
     blob's cells and of the empty cells around them (the blob's ragged edge, which the coarse
@@ -196,9 +216,35 @@ def refine_centroid(blobs: SkinBlobs, index: int, *, min_relative_intensity: flo
         lum = blobs.intensity[fy0:fy1, fx0:fx1]
         sel &= lum >= min_relative_intensity * float(np.median(lum[sel]))
     ys, xs = np.nonzero(sel)
-    if ys.size == 0:
-        return blobs.centroids_px[index].copy(), float(blobs.areas_px[index])
-    return np.array([xs.mean() + fx0, ys.mean() + fy0]), float(ys.size)
+    return xs.astype(np.int64) + fx0, ys.astype(np.int64) + fy0
+
+
+def complete_cut_centre(uv_px: np.ndarray, extent_px: np.ndarray, other_uv_px: np.ndarray,
+                        other_extent_px: np.ndarray, image_size_px: tuple[int, int]
+                        ) -> np.ndarray:
+    """(2,) centre of a blob the image border cuts, from the same blob whole in the other view.
+
+    The centroid of what is left inside the image lies off the object's centre, towards the
+    inside; across a stereo pair that becomes a depth error of decimetres. The edge of the blob
+    away from the border is a true edge of the object (a hand's wrist at the cuff), and the
+    other view shows how far the centre lies from that edge. The offset is taken as it is: a
+    stereo pair sees the object from about the same distance with about the same focal length
+    (scaling it by the extents across the cut was worse: the cut narrows the blob too). An axis
+    cut in both views, or on both sides, keeps the centroid.
+    """
+    w, h = image_size_px
+    out = np.array(uv_px, np.float64)
+    size = (w, h)
+    for a in range(2):
+        lo, hi = extent_px[a] <= 0, extent_px[a + 2] >= size[a] - 1
+        other_cut = other_extent_px[a] <= 0 or other_extent_px[a + 2] >= size[a] - 1
+        if lo == hi or other_cut:
+            continue
+        if hi:
+            out[a] = extent_px[a] + (other_uv_px[a] - other_extent_px[a])
+        else:
+            out[a] = extent_px[a + 2] - (other_extent_px[a + 2] - other_uv_px[a])
+    return out
 
 
 # ---------------------------------------------------------------------------- prediction
@@ -627,8 +673,18 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         d_uv, d_area = (refine_centroid(blobs[c], hand_idx[c], min_relative_intensity=rel)
                         if hand_idx[c] >= 0 else (np.full(2, np.nan), np.nan))
         views.append(ViewResult(h_uv, h_area, d_uv, d_area, head_idx[c], hand_idx[c]))
-        head_px.append(h_uv)
-        hand_px.append(d_uv)
+    for k, idx in ((0, head_idx), (1, hand_idx)):
+        if min(idx) < 0:
+            continue
+        rel = seg.skin.min_relative_intensity
+        ext = [blob_extent(blobs[c], idx[c], min_relative_intensity=rel) for c in range(2)]
+        uv = [views[c].head_px if k == 0 else views[c].hand_px for c in range(2)]
+        for c in range(2):
+            fixed = complete_cut_centre(uv[c], ext[c], uv[1 - c], ext[1 - c], size)
+            views[c] = replace(views[c], **{("head_px", "hand_px")[k]: fixed})
+    for v in views:
+        head_px.append(v.head_px)
+        hand_px.append(v.hand_px)
     tri = triangulation.triangulate(np.array([head_px[0], hand_px[0]]),
                                     np.array([head_px[1], hand_px[1]]), rig, refine=False)
     head_mm, hand_mm = tri.points_mm[0], tri.points_mm[1]

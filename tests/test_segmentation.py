@@ -131,6 +131,39 @@ def test_background_subtraction_ignores_a_global_brightness_change() -> None:
     assert naive.sum() > 1000   # without the gain the whole room would be foreground
 
 
+def test_a_hand_before_a_panel_of_its_colour_is_kept_by_its_shading(settings) -> None:
+    # A wooden panel with the chromaticity of skin; the hand before it is only darker (shading),
+    # by less than the silhouette threshold: it must still be skin, the panel itself not.
+    panel = (100, 130, 185)
+    bg = _image(40, 60)
+    bg[:, 30:] = panel
+    frame = bg.copy()
+    frame[10:30, 20:45] = (88, 115, 163)   # same r, g; at most 22 levels darker
+    background = segmentation.prepare_background(bg, settings.segment.skin)
+    diff = segmentation.background_difference(frame, bg)
+    skin = segmentation.skin_mask(frame, settings.segment.skin)
+    assert not (diff[10:30, 30:45] > 28).any()   # the silhouette misses it before the panel
+    changed = diff > settings.segment.skin_change_threshold
+    kept = segmentation.subject_skin(skin, background, changed)
+    assert kept[10:30, 20:45].all()
+    assert not kept[:, 45:].any() and not kept[:8, 30:].any()
+
+
+def test_a_blob_cut_by_the_border_takes_its_centre_from_the_other_view() -> None:
+    # The other view sees a 40 px wide object whole, its centre 20 px right of its left edge;
+    # in this view it starts at u = 75 and runs out of the 100 px wide image.
+    other_uv, other_ext = np.array([50.0, 30.0]), np.array([30.0, 20.0, 69.0, 40.0])
+    cut_ext = np.array([75.0, 22.0, 99.0, 42.0])
+    cut_uv = np.array([87.0, 32.0])
+    fixed = segmentation.complete_cut_centre(cut_uv, cut_ext, other_uv, other_ext, (100, 60))
+    assert fixed == pytest.approx([75.0 + 20.0, 32.0])
+    # Not cut, or cut in both views: the centroid stays.
+    assert segmentation.complete_cut_centre(other_uv, other_ext, cut_uv, cut_ext, (100, 60)) \
+        == pytest.approx(other_uv)
+    assert segmentation.complete_cut_centre(cut_uv, cut_ext, cut_uv, cut_ext, (100, 60)) \
+        == pytest.approx(cut_uv)
+
+
 def test_silhouette_values_roi_and_body_area(settings, rig) -> None:
     head = np.array([0.0, -150.0, 1600.0])
     cam = rig.camera("left")
@@ -351,5 +384,6 @@ def test_debug_frame_writes_the_picture(tmp_path) -> None:
 def test_settings_schema_knows_the_new_keys() -> None:
     keys = config_mod.known_keys()
     for k in ("segment.open_cells", "segment.pair_max_reproj_px", "segment.reach_tolerance_mm",
-              "segment.min_torso_support", "segment.skin.min_relative_intensity"):
+              "segment.min_torso_support", "segment.skin.min_relative_intensity",
+              "segment.skin_change_threshold"):
         assert k in keys
