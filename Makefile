@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 ARMCAP := $(VENV)/bin/armcap
 SAMPLE := sample_sessions/s1
 
-.PHONY: demo test lint bench golden sample venv clean
+.PHONY: demo test test-slow lint bench golden sample venv clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,9 @@ demo: venv
 test: venv lint
 	$(ARMCAP) --help > /dev/null
 	$(PY) -m pytest -q
+
+test-slow: venv
+	$(PY) -m pytest -q -m slow
 
 lint: venv
 	$(PY) -m ruff check armcap_cli tests
