@@ -203,8 +203,8 @@ def run_segment(session_path: Path, *, out: Path | None = None, config_file: Pat
     if debug_frame is not None and not 0 <= debug_frame < len(source):
         raise SessionLayoutError(f"--debug-frame {debug_frame}: the session has {len(source)} "
                                  f"frames (0..{len(source) - 1})")
-    backgrounds = tuple(seg_mod.prepare_background(b, s.segment.skin)
-                        for b in read_background(session, source.image_size_px))
+    backgrounds = seg_mod.prepare_backgrounds(
+        tuple(read_background(session, source.image_size_px)), s.segment)
     seg_dir = out_dir / "segment"
     outputs.remove_stale_temps(seg_dir)
     counts: dict[str, int] = {}

@@ -53,17 +53,49 @@ def chromaticity(frame_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     return f[..., 2] * inv, f[..., 1] * inv, c
 
 
+def balance_gains(backgrounds_bgr: tuple[np.ndarray, np.ndarray], *, max_gain: float,
+                  min_intensity: float = 90.0) -> np.ndarray:
+    """(2, 3) per-camera channel gains (B, G, R) that bring both cameras of a pair to their common
+    colour response (the geometric middle of the two), from the empty room each sees.
+
+    Two cameras differ in white balance by a gain per channel. Both look at the same room from
+    nearby viewpoints, so the distribution of each channel over the room is about the same up
+    to that gain: the gain is the median, over the 10th..90th percentiles, of the right/left
+    ratio of each channel's percentile (dark and saturated pixels left out). Overall brightness
+    is removed (the gains' mean is 1): only colour matters to the skin box. Each gain is held
+    within [1 / `max_gain`, `max_gain`]: a pair that sees very different parts of a room must
+    not be pushed further than real white balance errors go.
+    """
+    qs = np.linspace(10.0, 90.0, 17)
+    per = []
+    for b in backgrounds_bgr:
+        f = b.reshape(-1, 3).astype(np.float32)
+        ok = (f.sum(axis=1) >= min_intensity) & (f.max(axis=1) < 250)
+        if ok.sum() < 100:
+            return np.ones((2, 3))
+        per.append(np.percentile(f[ok], qs, axis=0))
+    ratio = np.median(per[1] / np.maximum(per[0], 1.0), axis=0)   # right / left per channel
+    ratio = ratio / ratio.mean()
+    half = np.clip(np.sqrt(ratio), 1.0 / max_gain, max_gain)
+    gains = np.stack([half, 1.0 / half])
+    return gains / gains.mean(axis=1, keepdims=True)
+
+
 def frame_intensity(frame_bgr: np.ndarray) -> np.ndarray:
     """(H, W) float32 R+G+B."""
     return frame_bgr.astype(np.float32).sum(axis=-1)
 
 
-def skin_mask(frame_bgr: np.ndarray, skin: SkinSettings) -> np.ndarray:
+def skin_mask(frame_bgr: np.ndarray, skin: SkinSettings, gain_bgr: np.ndarray | None = None
+              ) -> np.ndarray:
     """(H, W) bool: pixels whose chromatic (r, g) fall inside the skin box (paper 3.1).
 
-    Pixels with R+G+B below `skin.min_intensity` are never skin: there the chromaticity is
-    dominated by noise.
+    `gain_bgr` (3,) multiplies the channels first (`balance_gains`: the box then applies in the
+    pair's common colour response). Pixels with R+G+B below `skin.min_intensity` are never
+    skin: there the chromaticity is dominated by noise.
     """
+    if gain_bgr is not None:
+        frame_bgr = frame_bgr.astype(np.float32) * np.asarray(gain_bgr, np.float32)
     r, g, c = chromaticity(frame_bgr)
     return ((r >= skin.r_min) & (r <= skin.r_max) & (g >= skin.g_min) & (g <= skin.g_max)
             & (c >= skin.min_intensity))
@@ -591,15 +623,34 @@ class Background:
 
     bgr: np.ndarray    # (H, W, 3) uint8
     skin: np.ndarray   # (H, W) bool: skin-coloured patches of the room (wooden panels, posters)
+    gain_bgr: np.ndarray = field(default_factory=lambda: np.ones(3))  # (3,) see balance_gains
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "bgr", _frozen(self.bgr))
         object.__setattr__(self, "skin", _frozen(self.skin))
+        object.__setattr__(self, "gain_bgr", _frozen(np.asarray(self.gain_bgr, np.float64)))
 
 
-def prepare_background(background_bgr: np.ndarray, skin: SkinSettings) -> Background:
-    """A `Background` for `segment_frame`: the image and its own skin mask."""
-    return Background(background_bgr, skin_mask(background_bgr, skin))
+def prepare_background(background_bgr: np.ndarray, skin: SkinSettings,
+                       gain_bgr: np.ndarray | None = None) -> Background:
+    """A `Background` for `segment_frame`: the image, its channel gains and its own skin mask
+    (in the same balanced colours as the frames will be)."""
+    gain = np.ones(3) if gain_bgr is None else np.asarray(gain_bgr, np.float64)
+    return Background(background_bgr, skin_mask(background_bgr, skin, gain), gain)
+
+
+def prepare_backgrounds(backgrounds_bgr: tuple[np.ndarray, np.ndarray], seg: SegmentSettings
+                        ) -> tuple[Background, Background]:
+    """Both cameras' `Background`s; with `segment.skin.balance_cameras` each gets the gains
+    that bring the pair to a common colour response (`balance_gains`)."""
+    if seg.skin.balance_cameras:
+        gains = balance_gains(backgrounds_bgr, max_gain=seg.skin.balance_max_gain,
+                              min_intensity=seg.skin.min_intensity)
+    else:
+        gains = np.ones((2, 3))
+    left, right = (prepare_background(b, seg.skin, g)
+                   for b, g in zip(backgrounds_bgr, gains, strict=True))
+    return left, right
 
 
 def subject_skin(frame_skin: np.ndarray, background: Background, changed: np.ndarray
@@ -648,7 +699,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     fg = tuple(foreground_mask(f, b.bgr, threshold=seg.background_threshold,
                                closing_kernel_px=seg.closing_kernel_px, difference=d)
                for f, b, d in zip(frames_bgr, backgrounds, diffs, strict=True))
-    blobs = tuple(find_blobs(subject_skin(skin_mask(f, seg.skin), b,
+    blobs = tuple(find_blobs(subject_skin(skin_mask(f, seg.skin, b.gain_bgr), b,
                                           d > seg.skin_change_threshold),
                              downsample=seg.downsample, min_cell_fill=seg.min_cell_fill,
                              open_cells=seg.open_cells,

@@ -43,6 +43,8 @@ segment:
     g_max: 0.36
     min_intensity: 90            # R+G+B below this is too dark for chromaticity to mean anything
     min_relative_intensity: 0.5  # centroids leave out pixels darker than this x the blob's median R+G+B (dark hair)
+    balance_cameras: true        # apply the box in the pair's common colour response: per-camera channel gains from the two background images
+    balance_max_gain: 1.15       # a factor: no channel gain goes beyond it (or below its inverse)
   head:                          # blob shape that can be a face, full-resolution px
     min_area_px: 400
     max_area_px: 40000

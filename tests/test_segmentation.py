@@ -38,6 +38,29 @@ def test_skin_mask_thresholds_chromaticity_and_darkness(settings) -> None:
     assert segmentation.skin_mask(img, skin).tolist() == [[True, False, False, False, False]]
 
 
+def test_two_cameras_of_different_white_balance_see_the_same_skin(settings) -> None:
+    # The same room through two white balances (the right camera warmer, a gain per channel).
+    # Unbalanced, a pale wall at the box's edge is skin in the right camera only; balanced from
+    # the two backgrounds, both cameras call the wall a wall and the pale skin skin.
+    skin = settings.segment.skin
+    rng = np.random.default_rng(3)
+    left_bg = np.repeat(np.repeat(rng.integers(40, 230, (12, 16, 3)), 8, 0), 8, 1)
+    ratio = np.array([0.95, 1.0, 1.05])   # right / left, B G R
+    right_bg = np.clip(left_bg * ratio, 0, 255)
+    gains = segmentation.balance_gains((left_bg.astype(np.uint8), right_bg.astype(np.uint8)),
+                                       max_gain=skin.balance_max_gain)
+    assert gains[0] / gains[1] == pytest.approx(ratio / ratio.mean(), abs=0.01)
+    left = np.array([[(120, 145, 185), (155, 165, 200)]], np.float64)   # pale skin, wall
+    right = np.clip(np.round(left * ratio), 0, 255).astype(np.uint8)
+    left = left.astype(np.uint8)
+    assert segmentation.skin_mask(right, skin).tolist() == [[True, True]]
+    for img, g in ((left, gains[0]), (right, gains[1])):
+        assert segmentation.skin_mask(img, skin, g).tolist() == [[True, False]]
+    bgs = segmentation.prepare_backgrounds((left_bg.astype(np.uint8),
+                                            right_bg.astype(np.uint8)), settings.segment)
+    assert np.allclose([b.gain_bgr for b in bgs], gains)
+
+
 def test_blobs_measure_area_centroid_and_shape_at_full_resolution() -> None:
     mask = np.zeros((96, 128), bool)
     mask[10:30, 20:60] = True        # 20 x 40 rectangle
@@ -385,5 +408,6 @@ def test_settings_schema_knows_the_new_keys() -> None:
     keys = config_mod.known_keys()
     for k in ("segment.open_cells", "segment.pair_max_reproj_px", "segment.reach_tolerance_mm",
               "segment.min_torso_support", "segment.skin.min_relative_intensity",
-              "segment.skin_change_threshold"):
+              "segment.skin_change_threshold", "segment.skin.balance_cameras",
+              "segment.skin.balance_max_gain"):
         assert k in keys
