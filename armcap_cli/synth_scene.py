@@ -29,17 +29,18 @@ class Variant:
     tilt_max_deg: float                    # body lean / turn away from frontoparallel
     sway_mm: float                         # slow body sway amplitude
     hand_may_cover_face: bool              # occlusion: may the hand pass in front of the face?
+    hand_may_hide: bool                    # occlusion: may the arm or body hide the hand?
     motion: motion.MotionStyle = field(compare=False)
 
 
 VARIANTS = {
-    "easy": Variant("easy", (40, 44), (34, 38), 0.0, 1.5, 0.01, 0.0, 0.0, False,
+    "easy": Variant("easy", (40, 44), (34, 38), 0.0, 1.5, 0.01, 0.0, 0.0, False, False,
                     motion.MotionStyle(0.45, (2, 8), ("front", "raised"),
                                        ("free", "side", "raised"))),
-    "standard": Variant("standard", (46, 54), (40, 46), 0.12, 2.5, 0.03, 1.5, 6.0, False,
+    "standard": Variant("standard", (46, 54), (40, 46), 0.12, 2.5, 0.03, 1.5, 6.0, False, False,
                         motion.MotionStyle(0.65, (0, 6), ("front", "raised", "side"),
                                            ("free", "front", "raised", "side"))),
-    "hard": Variant("hard", (56, 64), (50, 56), 0.25, 4.0, 0.05, 3.0, 12.0, True,
+    "hard": Variant("hard", (56, 64), (50, 56), 0.25, 4.0, 0.05, 3.0, 12.0, True, True,
                     motion.MotionStyle(0.85, (0, 3), ("front", "raised", "face", "front"),
                                        ("free", "front", "raised", "face"))),
 }
@@ -380,6 +381,35 @@ def _sway(rng: np.random.Generator, n: int, fps: float, amp: float) -> np.ndarra
     return out - out[0]
 
 
+def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-9),
+                0.0, 1.0)
+    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
+
+
+def _hand_hidden(cams: np.ndarray, S: np.ndarray, E: np.ndarray, H: np.ndarray, b: BodyModel,
+                 model: Subject) -> np.ndarray:
+    """(...,) True where the line of sight from either camera to the hand centre passes through
+    the sleeves, the torso or the head before it reaches the hand (body coordinates)."""
+    f = (H - E) / np.linalg.norm(H - E, axis=-1, keepdims=True)
+    wrist = H - f * b.hand_radii[0]
+    hidden = np.zeros(H.shape[:-1], bool)
+    t = np.linspace(0.55, 1.0, 40)
+    for cam in cams:
+        dist = np.linalg.norm(H - cam, axis=-1, keepdims=True)
+        stop = 1.0 - (b.hand_radii[0] * 0.8) / dist       # (..., 1): just short of the hand
+        ts = t * stop                                        # (..., 40)
+        pts = cam + ts[..., None] * (H - cam)[..., None, :]  # (..., 40, 3)
+        hit = _point_segment_distance(pts, E[..., None, :], wrist[..., None, :]) < \
+            b.sleeve_fore_mm
+        hit |= _point_segment_distance(pts, S[..., None, :], E[..., None, :]) < b.sleeve_upper_mm
+        for centre, cyl in body.body_cylinders(np.zeros(3), model):
+            hit |= body.inside_cylinder(pts, centre, cyl.radii_mm, cyl.height_mm)
+        hidden |= hit.any(axis=-1)
+    return hidden
+
+
 def draw_scene(seed: int, n_frames: int, variant_name: str, *, fps: float = 30.0,
                n_views: int = 16, n_out_of_frame: int = 2) -> Scene:
     """Draw every random choice of a synthetic session from `seed`."""
@@ -405,9 +435,12 @@ def draw_scene(seed: int, n_frames: int, variant_name: str, *, fps: float = 30.0
 
     model = subject_model(b, np.zeros(3))
 
+    cams_body = np.stack([R_tilt.T @ (rig.camera(c).centre_world_mm - head0)
+                          for c in ("left", "right")])
+
     def collides(angles: np.ndarray) -> np.ndarray:
         """Poses the motion must avoid: the arm inside torso or head, and (unless the variant
-        allows that occlusion) the hand in front of the face."""
+        allows that occlusion) the hand in front of the face or hidden from a camera."""
         S, E, H = joints_local(angles)
         bad = body.arm_collides(S, E, H, np.zeros(3), model, step_mm=10.0)
         if not variant.hand_may_cover_face:
@@ -415,6 +448,8 @@ def draw_scene(seed: int, n_frames: int, variant_name: str, *, fps: float = 30.0
             bad = bad | ((np.abs(H[..., 0] - c[0]) < b.head_radii[0] + 70)
                          & (np.abs(H[..., 1] - c[1]) < b.head_height / 2 + 70)
                          & (H[..., 2] < c[2]))
+        if not variant.hand_may_hide:
+            bad = bad | _hand_hidden(cams_body, S, E, H, b, model)
         return bad
 
     layout = motion.BodyLayout(b.torso_centre, b.torso_radii, b.torso_height)

@@ -221,3 +221,10 @@ def test_hand_covers_the_face_only_where_the_variant_allows(scene) -> None:
         assert not before_face.any()
     else:
         assert scene.variant.name == "hard"
+
+
+def test_hand_seen_by_both_cameras_in_the_sample() -> None:
+    # Easy and standard motion keeps the hand in the line of sight of both cameras.
+    _, vis = _read_csv(SAMPLE / "truth" / "visibility.csv")
+    seen = (vis[:, 3] > 0.5) & (vis[:, 4] > 0.5)
+    assert seen.mean() >= 0.95
