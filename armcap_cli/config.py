@@ -89,6 +89,9 @@ class SkinSettings:
                                           0.0, 1.0)
     balance_cameras: bool = _spec("true or false")
     balance_max_gain: float = _spec("a factor >= 1", 1.0, None)
+    adapt_to_face: bool = _spec("true or false")
+    adapt_max_widening: float = _spec("a chromaticity in [0, 0.2]", 0.0, 0.2)
+    adapt_margin: float = _spec("a chromaticity in [0, 0.2]", 0.0, 0.2)
 
 
 @dataclass(frozen=True)

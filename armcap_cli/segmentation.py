@@ -508,6 +508,8 @@ class SegmentState:
     head: tuple[Track2D, Track2D] = (Track2D(), Track2D())
     hand: tuple[Track2D, Track2D] = (Track2D(), Track2D())
     head_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))  # last head seen
+    # Per camera (r_min, r_max, g_min, g_max) learnt from the subject's face, None = the default.
+    skin_boxes: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
 
 
 @dataclass(frozen=True)
@@ -653,6 +655,60 @@ def prepare_backgrounds(backgrounds_bgr: tuple[np.ndarray, np.ndarray], seg: Seg
     return left, right
 
 
+# Weight of the newest face in the learnt skin box (the rest is the box learnt so far).
+_FACE_BOX_WEIGHT = 0.3
+# An edge of the skin box moves out only where it cuts off more than this share of the face.
+_FACE_CUT_FRACTION = 0.1
+
+
+def box_settings(skin: SkinSettings, box: np.ndarray | None) -> SkinSettings:
+    """`skin` with its chromaticity box replaced by `box` (r_min, r_max, g_min, g_max)."""
+    if box is None:
+        return skin
+    r0, r1, g0, g1 = (float(v) for v in box)
+    return replace(skin, r_min=r0, r_max=r1, g_min=g0, g_max=g1)
+
+
+def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarray,
+                  changed: np.ndarray, skin: SkinSettings) -> np.ndarray | None:
+    """(4,) r_min, r_max, g_min, g_max fitted to the subject's own face, or None.
+
+    The face is the head blob's box; its pixels are those that changed from the background,
+    are bright enough (`min_intensity`, and `min_relative_intensity` x their median: not hair)
+    and whose balanced chromaticity lies within the default box widened by
+    `skin.adapt_max_widening` on every side. The fitted box is their 5th..95th percentiles grown
+    by `skin.adapt_margin`. An edge of the default box moves out to that only where it cuts off
+    more than `_FACE_CUT_FRACTION` of the face's pixels, and never beyond the widened box. Pale
+    or dark skin near an edge of the default box is then all skin; elsewhere the box stays the
+    default (narrowing it to the face cost the head's centre its shaded rim, and widening an edge
+    for a face's few outliers let neighbouring skin-coloured pixels join the face).
+    """
+    x0, y0, x1, y1 = (int(v) for v in bbox_px)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    patch = frame_bgr[y0:y1, x0:x1].astype(np.float32) * np.asarray(gain_bgr, np.float32)
+    r, g, c = chromaticity(patch)
+    w = skin.adapt_max_widening
+    lim = np.array([skin.r_min - w, skin.r_max + w, skin.g_min - w, skin.g_max + w])
+    sel = ((r >= lim[0]) & (r <= lim[1]) & (g >= lim[2]) & (g <= lim[3])
+           & (c >= skin.min_intensity) & changed[y0:y1, x0:x1])
+    if sel.sum() < 50:
+        return None
+    sel &= c >= skin.min_relative_intensity * float(np.median(c[sel]))
+    if sel.sum() < 50:
+        return None
+    rs, gs = r[sel], g[sel]
+    m, cut = skin.adapt_margin, _FACE_CUT_FRACTION
+    out = np.array([skin.r_min, skin.r_max, skin.g_min, skin.g_max], np.float64)
+    for k, (v, lo) in enumerate(((rs, True), (rs, False), (gs, True), (gs, False))):
+        edge = out[k]
+        if lo and np.mean(v < edge) > cut:
+            out[k] = max(float(np.percentile(v, 5.0)) - m, lim[k])
+        elif not lo and np.mean(v > edge) > cut:
+            out[k] = min(float(np.percentile(v, 95.0)) + m, lim[k])
+    return out
+
+
 def subject_skin(frame_skin: np.ndarray, background: Background, changed: np.ndarray
                  ) -> np.ndarray:
     """Skin of the subject: skin pixels of the frame, less those that were skin-coloured in the
@@ -699,12 +755,16 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     fg = tuple(foreground_mask(f, b.bgr, threshold=seg.background_threshold,
                                closing_kernel_px=seg.closing_kernel_px, difference=d)
                for f, b, d in zip(frames_bgr, backgrounds, diffs, strict=True))
-    blobs = tuple(find_blobs(subject_skin(skin_mask(f, seg.skin, b.gain_bgr), b,
+    skins = tuple(box_settings(seg.skin, box) for box in state.skin_boxes)
+    # With a learnt box the room's own skin-coloured patches are those of that box.
+    backgrounds = tuple(b if box is None else replace(b, skin=skin_mask(b.bgr, sk, b.gain_bgr))
+                        for b, box, sk in zip(backgrounds, state.skin_boxes, skins, strict=True))
+    blobs = tuple(find_blobs(subject_skin(skin_mask(f, sk, b.gain_bgr), b,
                                           d > seg.skin_change_threshold),
                              downsample=seg.downsample, min_cell_fill=seg.min_cell_fill,
                              open_cells=seg.open_cells,
                              intensity=frame_intensity(f))
-                  for f, b, d in zip(frames_bgr, backgrounds, diffs, strict=True))
+                  for f, b, d, sk in zip(frames_bgr, backgrounds, diffs, skins, strict=True))
     kw = dict(margin_px=seg.search_margin_px, growth=seg.search_growth)
     head_win = tuple(search_window(t, frame, size, **kw) for t in state.head)
     hand_win = tuple(search_window(t, frame, size, **kw) for t in state.hand)
@@ -745,8 +805,19 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         forget_after=forget) for t, v in zip(state.head, views, strict=True))
     new_hand = tuple(t.observed(frame, v.hand_px) if v.hand_blob >= 0 else t.missed(
         forget_after=forget) for t, v in zip(state.hand, views, strict=True))
+    boxes = list(state.skin_boxes)
+    if seg.skin.adapt_to_face and min(head_idx) >= 0 and np.all(np.isfinite(head_mm)):
+        # A head both views agree on, on a torso: its colours are the subject's skin.
+        for c in range(2):
+            fit = face_skin_box(frames_bgr[c], backgrounds[c].gain_bgr,
+                                blobs[c].bboxes_px[head_idx[c]],
+                                diffs[c] > seg.skin_change_threshold, seg.skin)
+            if fit is not None:
+                boxes[c] = fit if boxes[c] is None else \
+                    (1.0 - _FACE_BOX_WEIGHT) * boxes[c] + _FACE_BOX_WEIGHT * fit
     new_state = SegmentState(new_head, new_hand,
-                             head_mm if np.all(np.isfinite(head_mm)) else state.head_mm)
+                             head_mm if np.all(np.isfinite(head_mm)) else state.head_mm,
+                             (boxes[0], boxes[1]))
 
     sils, rois = [], []
     for c, cam in enumerate(CAMERAS):

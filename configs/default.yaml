@@ -45,6 +45,9 @@ segment:
     min_relative_intensity: 0.5  # centroids leave out pixels darker than this x the blob's median R+G+B (dark hair)
     balance_cameras: true        # apply the box in the pair's common colour response: per-camera channel gains from the two background images
     balance_max_gain: 1.15       # a factor: no channel gain goes beyond it (or below its inverse)
+    adapt_to_face: true          # once a head is found in both views on a torso, the box is fitted to that face's chromaticities (per camera)
+    adapt_max_widening: 0.03     # chromaticity: the fitted box stays within the default box grown by this on every side
+    adapt_margin: 0.015          # chromaticity: the fitted box is the face's 5th..95th percentiles grown by this
   head:                          # blob shape that can be a face, full-resolution px
     min_area_px: 400
     max_area_px: 40000

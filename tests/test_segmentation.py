@@ -61,6 +61,30 @@ def test_two_cameras_of_different_white_balance_see_the_same_skin(settings) -> N
     assert np.allclose([b.gain_bgr for b in bgs], gains)
 
 
+def test_a_pale_face_at_the_box_edge_is_learnt_as_skin_and_the_wall_stays_out(settings) -> None:
+    # A pale face whose pixels straddle r_min (0.40): the default box takes only part of it. The
+    # box fitted to the face takes all of it; the grey wall and a pinkish wall well below r_min
+    # (beyond the allowed widening) stay out, and so do the unchanged room pixels in the box.
+    skin = settings.segment.skin
+    rng = np.random.default_rng(5)
+    bg = _image(60, 80)
+    bg[:, 60:] = (150, 150, 170)                 # r 0.36: pinkish wall, below r_min - widening
+    frame = bg.copy()
+    red = rng.uniform(178, 192, (30, 30))        # r from ~0.39 to ~0.42 at G 150, B 125
+    face = np.stack([np.full((30, 30), 125.0), np.full((30, 30), 150.0), red], axis=-1)
+    frame[15:45, 20:50] = np.round(face).astype(np.uint8)
+    default = segmentation.skin_mask(frame, skin)
+    assert 0.1 < default[15:45, 20:50].mean() < 0.95
+    changed = segmentation.background_difference(frame, bg) > settings.segment.skin_change_threshold
+    box = segmentation.face_skin_box(frame, np.ones(3), np.array([10, 10, 55, 50]), changed, skin)
+    assert box is not None and box[0] < skin.r_min
+    assert box[0] >= skin.r_min - skin.adapt_max_widening
+    learnt = segmentation.skin_mask(frame, segmentation.box_settings(skin, box))
+    assert learnt[15:45, 20:50].mean() > 0.98
+    assert not learnt[:, 50:].any() and not learnt[:15].any()
+    assert segmentation.box_settings(skin, None) is skin
+
+
 def test_blobs_measure_area_centroid_and_shape_at_full_resolution() -> None:
     mask = np.zeros((96, 128), bool)
     mask[10:30, 20:60] = True        # 20 x 40 rectangle
@@ -409,5 +433,6 @@ def test_settings_schema_knows_the_new_keys() -> None:
     for k in ("segment.open_cells", "segment.pair_max_reproj_px", "segment.reach_tolerance_mm",
               "segment.min_torso_support", "segment.skin.min_relative_intensity",
               "segment.skin_change_threshold", "segment.skin.balance_cameras",
-              "segment.skin.balance_max_gain"):
+              "segment.skin.balance_max_gain", "segment.skin.adapt_to_face",
+              "segment.skin.adapt_max_widening", "segment.skin.adapt_margin"):
         assert k in keys
