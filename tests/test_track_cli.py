@@ -30,10 +30,13 @@ def test_outputs_follow_the_contract(tracked: Path) -> None:
     assert header == ",".join(TRAJECTORY_COLUMNS)
     traj = read_csv_trajectory(out / "trajectory.csv")
     assert len(traj.frame) == 96 and traj.frame.tolist() == list(range(96))
-    ok = np.array(traj.status) == "ok"
+    status = np.array(traj.status)
+    ok = status == "ok"
     assert ok.mean() > 0.8
+    assert set(status) <= {"ok", "reacquired", "no_head", "no_hand", "no_legal_pose"}
     # Frames without a pose are marked and their elbow left empty, not invented.
-    assert np.isnan(traj.elbow_mm[~ok]).all() and np.isfinite(traj.elbow_mm[ok]).all()
+    pose = np.isin(status, ["ok", "reacquired"])
+    assert np.isnan(traj.elbow_mm[~pose]).all() and np.isfinite(traj.elbow_mm[pose]).all()
     seg = np.linalg.norm(traj.elbow_mm[ok] - traj.shoulder_mm[ok], axis=1)
     assert np.allclose(seg, seg[0], atol=0.01)
     alpha, sim, reason = read_similarity(out / "similarity")
