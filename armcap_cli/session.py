@@ -178,9 +178,13 @@ class FrameSource:
             return
         caps = [cv2.VideoCapture(str(p)) for p in (self.left_paths[0], self.right_paths[0])]
         try:
-            for cap in caps:
-                if start:
-                    cap.set(cv2.CAP_PROP_POS_FRAMES, start)
+            # Decode forward to `start` rather than seek: with inter-frame codecs (mp4v, H.264)
+            # CAP_PROP_POS_FRAMES can land on a nearby key frame instead.
+            for cap, path in zip(caps, (self.left_paths[0], self.right_paths[0]), strict=True):
+                for k in range(start):
+                    if not cap.grab():
+                        raise SessionLayoutError(f"{path}: frame {k} cannot be decoded "
+                                                 f"(the video reports {len(self)} frames)")
             for k in range(start, stop):
                 images = []
                 for cap, path in zip(caps, (self.left_paths[0], self.right_paths[0]),
