@@ -119,7 +119,7 @@ def smooth(cands: list[Candidates], settings: TrackSettings
         for j in range(end - 1, start - 1, -1):
             c = cands[j]
             legal_scored = np.isfinite(c.score) & (c.reason == LEGAL)
-            offset = tracking._refine(np.where(legal_scored, c.score, -np.inf), legal_scored, i)
+            offset = tracking.refine_peak(np.where(legal_scored, c.score, -np.inf), legal_scored, i)
             status = REACQUIRED if j in breaks else OK
             note = c.note or ("re-acquired: no admissible path from the previous frame"
                               if j in breaks else "")

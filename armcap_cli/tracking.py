@@ -231,7 +231,7 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return runs
 
 
-def _refine(score: np.ndarray, legal: np.ndarray, i: int) -> float:
+def refine_peak(score: np.ndarray, legal: np.ndarray, i: int) -> float:
     """Sub-step offset of a peak at i by a parabola through its legal neighbours."""
     n = len(score)
     lo, hi = (i - 1) % n, (i + 1) % n
@@ -263,7 +263,7 @@ def find_peak(score: np.ndarray, legal: np.ndarray, *, method: str, plateau: flo
             if score[best] <= score[i]:
                 break
             i = best
-        return i, _refine(score, legal, i)
+        return i, refine_peak(score, legal, i)
     masked = np.where(legal, score, -np.inf)
     i = int(np.argmax(masked))
     top = legal & (score >= score[i] - plateau)
@@ -271,7 +271,7 @@ def find_peak(score: np.ndarray, legal: np.ndarray, *, method: str, plateau: flo
         if (i - start) % n < length:
             i = (start + length // 2) % n
             break
-    return i, _refine(score, legal, i) if plateau <= 0 else 0.0
+    return i, refine_peak(score, legal, i) if plateau <= 0 else 0.0
 
 
 # ---------------------------------------------------------------------------- one frame
