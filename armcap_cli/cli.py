@@ -188,12 +188,21 @@ def track(g: Globals, sessions: tuple[Path, ...], out: Path | None, force: bool,
 @click.argument("trajectory", type=click.Path(dir_okay=False, path_type=Path))
 @click.argument("ground_truth", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
+@click.option("--visibility", "visibility", type=click.Path(dir_okay=False, path_type=Path),
+              help="For a points3d.csv: the truth's visibility.csv (default: truth/visibility.csv "
+                   "beside GROUND_TRUTH; without one every frame counts as visible).")
 @_reports_errors
-def evaluate(trajectory: Path, ground_truth: Path, as_json: bool) -> None:
-    """Joint errors (mm) and angle errors (deg) of a trajectory against ground truth."""
+def evaluate(trajectory: Path, ground_truth: Path, as_json: bool, visibility: Path | None
+             ) -> None:
+    """Joint errors (mm) and angle errors (deg) of a trajectory against ground truth.
+
+    Given a points3d.csv instead of TRAJECTORY, head and hand of segment + triangulate: found
+    rate where visible in both views, 3-D error (mm), false finds, and issue 4's acceptance.
+    """
     from armcap_cli import pipeline
 
-    click.echo(pipeline.run_evaluate(trajectory, ground_truth, as_json=as_json))
+    click.echo(pipeline.run_evaluate(trajectory, ground_truth, as_json=as_json,
+                                     visibility_csv=visibility))
 
 
 def _int_list(ctx: click.Context, param: click.Parameter, value: str | None

@@ -465,20 +465,57 @@ def run_track(sessions: Iterable[Path], *, out: Path | None = None, force: bool 
 # ---------------------------------------------------------------------------- evaluate
 
 
+def _evaluate_points3d(points3d_csv: Path, ground_truth_csv: Path, visibility_csv: Path | None
+                       ) -> dict:
+    """points3d.csv against ground truth; visible per `visibility_csv`, by default the
+    synthetic truth's `truth/visibility.csv` beside ground_truth.csv, else every frame."""
+    import math
+
+    from armcap_cli import evaluate as evaluate_mod
+    from armcap_cli import triangulation
+    from armcap_cli.trajectory import read_csv_trajectory
+
+    points = triangulation.read_points3d(points3d_csv, max_reproj_px=math.inf)
+    truth = read_csv_trajectory(ground_truth_csv, ground_truth=True)
+    default = Path(ground_truth_csv).parent / "truth" / "visibility.csv"
+    if visibility_csv is None and default.exists():
+        visibility_csv = default
+    visible = (None, None)
+    if visibility_csv is not None:
+        visible = evaluate_mod.visible_in_both(evaluate_mod.read_visibility(visibility_csv),
+                                               points.frames, source=str(visibility_csv))
+    report = evaluate_mod.evaluate_points(points, truth, *visible,
+                                          truth_source=str(ground_truth_csv))
+    return {**report, "visibility_csv": None if visibility_csv is None else str(visibility_csv)}
+
+
 def run_evaluate(trajectory_csv: Path, ground_truth_csv: Path, *, as_json: bool = False,
-                 json_out: Path | None = None) -> str:
-    """Compare a trajectory with ground truth; text table, or JSON with `as_json`."""
+                 json_out: Path | None = None, visibility_csv: Path | None = None) -> str:
+    """Compare a trajectory, or a points3d.csv (head and hand where visible), with ground truth;
+    text table, or JSON with `as_json`."""
     import json
 
     from armcap_cli import evaluate as evaluate_mod
+    from armcap_cli.errors import StageError
     from armcap_cli.trajectory import read_csv_trajectory
 
-    report = evaluate_mod.evaluate(read_csv_trajectory(trajectory_csv),
-                                   read_csv_trajectory(ground_truth_csv, ground_truth=True))
+    points_mode = evaluate_mod.is_points3d_csv(trajectory_csv)
+    if points_mode:
+        report = _evaluate_points3d(trajectory_csv, ground_truth_csv, visibility_csv)
+    else:
+        estimate = read_csv_trajectory(trajectory_csv)
+        if visibility_csv is not None:
+            raise StageError(f"--visibility {visibility_csv}: applies to a points3d.csv only, "
+                             f"and {trajectory_csv} is a trajectory")
+        report = evaluate_mod.evaluate(estimate,
+                                       read_csv_trajectory(ground_truth_csv, ground_truth=True))
     text = json.dumps(report, indent=1)
     if json_out is not None:
         outputs.write_text(json_out, text + "\n")
-    return text if as_json else evaluate_mod.format_report(report)
+    if as_json:
+        return text
+    return (evaluate_mod.format_points_report if points_mode else
+            evaluate_mod.format_report)(report)
 
 
 # ---------------------------------------------------------------------------- results: overlay,
