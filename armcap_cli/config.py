@@ -111,6 +111,7 @@ class SegmentSettings:
     skin: SkinSettings = _spec("a mapping")
     head: BlobShape = _spec("a mapping")
     hand: BlobShape = _spec("a mapping")
+    hand_centre: Literal["outline", "centroid"] = _spec("a hand-centre method")
     search_margin_px: float = _positive("length in px")
     search_growth: float = _spec("a factor >= 1", 1.0, None)
     forget_after_misses: int = _spec("a whole number >= 1", 1, None)

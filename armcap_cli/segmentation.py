@@ -210,6 +210,65 @@ def refine_centroid(blobs: SkinBlobs, index: int, *, min_relative_intensity: flo
     return np.array([xs.mean(), ys.mean()]), float(ys.size)
 
 
+def hand_outline_centre(xs: np.ndarray, ys: np.ndarray, foreground: np.ndarray, *,
+                        min_true_edge: float = 0.4) -> np.ndarray | None:
+    """(2,) the centre of the ellipse fitted to a hand blob's own outline, or None.
+
+    Two things take pixels from a hand blob, differently in each view, and so move its centre
+    of mass by a different amount in each: the sleeve (or the image border) hiding its wrist
+    end, and the strip of bare wrist the sleeve leaves, which the blob takes in. Across a stereo
+    pair a few pixels of that become centimetres in depth. The outline tells them apart: where
+    the blob meets the background, its edge is the hand's own; where it meets other foreground
+    (the sleeve, the arm) or the image border, the edge is an occluder's. The hand is the blob's
+    thick end: an opening with a disc of half its largest inscribed radius drops a thinner wrist
+    strip. An ellipse fitted to the own-edge points of what remains has the hand's centre.
+
+    `foreground` (H, W) bool is the silhouette before masking. None when less than
+    `min_true_edge` of the outline is the hand's own (a hand in front of the torso: nothing
+    tells the sleeve from the body behind), for too few pixels, or for an implausible fit.
+    """
+    if xs.size < 30:
+        return None
+    h_img, w_img = foreground.shape
+    pad = 3
+    x0, y0 = int(xs.min()) - pad, int(ys.min()) - pad
+    w, h = int(xs.max()) + pad + 1 - x0, int(ys.max()) + pad + 1 - y0
+    blob = np.zeros((h, w), np.uint8)
+    blob[ys - y0, xs - x0] = 1
+    blob = cv2.morphologyEx(blob, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    radius = float(cv2.distanceTransform(blob, cv2.DIST_L2, 3).max())
+    k = 2 * int(round(0.5 * radius)) + 1
+    if k >= 3:
+        hand = cv2.morphologyEx(blob, cv2.MORPH_OPEN,
+                                cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(hand, connectivity=8)
+        if n < 2:
+            return None
+        hand = (lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
+    else:
+        hand = blob
+    contours, _ = cv2.findContours(hand, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    edge = max(contours, key=len).reshape(-1, 2) + [x0, y0]  # (N, 2) x, y image px
+    # The foreground around the window that is not this blob: occluders (and the body).
+    gx0, gy0 = max(x0, 0), max(y0, 0)
+    gx1, gy1 = min(x0 + w, w_img), min(y0 + h, h_img)
+    other = np.ones((h, w), np.uint8)  # outside the image counts as an occluder
+    other[gy0 - y0:gy1 - y0, gx0 - x0:gx1 - x0] = foreground[gy0:gy1, gx0:gx1]
+    other &= 1 - blob
+    other = cv2.dilate(other, np.ones((5, 5), np.uint8))
+    own = other[edge[:, 1] - y0, edge[:, 0] - x0] == 0
+    if own.mean() < min_true_edge or own.sum() < 12:
+        return None
+    (cx, cy), (d1, d2), _angle = cv2.fitEllipseAMS(edge[own].astype(np.float32))
+    span = max(xs.max() - xs.min(), ys.max() - ys.min()) + 1
+    if not (np.isfinite(cx) and np.isfinite(cy)) or max(d1, d2) > 2.5 * span:
+        return None
+    centre = np.array([cx, cy])
+    if np.hypot(*(centre - [xs.mean(), ys.mean()])) > 0.5 * span:
+        return None
+    return centre
+
+
 def blob_extent(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
                 ) -> np.ndarray:
     """(4,) float64 u0, v0, u1, v1 (inclusive) of the pixels `refine_centroid` averages."""
@@ -783,6 +842,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                         if head_idx[c] >= 0 else (np.full(2, np.nan), np.nan))
         d_uv, d_area = (refine_centroid(blobs[c], hand_idx[c], min_relative_intensity=rel)
                         if hand_idx[c] >= 0 else (np.full(2, np.nan), np.nan))
+        if hand_idx[c] >= 0 and seg.hand_centre == "outline":
+            fit = hand_outline_centre(*blob_pixels(blobs[c], hand_idx[c],
+                                                   min_relative_intensity=rel), fg[c])
+            d_uv = d_uv if fit is None else fit
         views.append(ViewResult(h_uv, h_area, d_uv, d_area, head_idx[c], hand_idx[c]))
     for k, idx in ((0, head_idx), (1, hand_idx)):
         if min(idx) < 0:

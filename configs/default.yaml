@@ -56,8 +56,9 @@ segment:
   hand:                          # blob shape that can be a hand, full-resolution px (keys as for head)
     min_area_px: 120
     max_area_px: 15000
-    max_elongation: 3.5
+    max_elongation: 6.0          # a hand seen edge-on: ~190 mm long, ~30 mm thick (3.5 lost such hands)
     min_fill: 0.35
+  hand_centre: outline           # outline: ellipse fitted to the hand blob's own edge (not the sleeve's, not the border); centroid: centre of mass
   search_margin_px: 48           # search window half-size around the predicted centre, full-resolution px
   search_growth: 2.0             # the window grows by this factor after each miss, then falls back to the whole image
   forget_after_misses: 4         # after this many misses in a row a blob's track starts afresh (whole-image search)

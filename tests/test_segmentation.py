@@ -196,6 +196,41 @@ def test_a_hand_before_a_panel_of_its_colour_is_kept_by_its_shading(settings) ->
     assert not kept[:, 45:].any() and not kept[:8, 30:].any()
 
 
+def _ellipse(h: int, w: int, centre, axes, angle_deg: float = 0.0) -> np.ndarray:
+    import cv2
+
+    img = np.zeros((h, w), np.uint8)
+    cv2.ellipse(img, (int(centre[0]), int(centre[1])), axes, angle_deg, 0, 360, 1, -1)
+    return img.astype(bool)
+
+
+def test_hand_centre_comes_from_its_own_outline_not_the_sleeve_or_the_wrist() -> None:
+    h, w, centre = 120, 160, (80, 60)
+    hand = _ellipse(h, w, centre, (30, 12), 10.0)
+    # A sleeve (foreground, not skin) hides the hand's wrist end: the centre of mass moves
+    # towards the fingers, the fitted outline does not.
+    sleeve = np.zeros((h, w), bool)
+    sleeve[:, :62] = True
+    skin = hand & ~sleeve
+    ys, xs = np.nonzero(skin)
+    fit = segmentation.hand_outline_centre(xs, ys, skin | sleeve)
+    assert np.hypot(xs.mean() - 80, ys.mean() - 60) > 3
+    assert fit == pytest.approx(centre, abs=1.0)
+    # A strip of bare wrist between sleeve and hand joins the blob: dropped as too thin.
+    wrist = np.zeros((h, w), bool)
+    wrist[57:64, 30:55] = True
+    sleeve2 = np.zeros((h, w), bool)
+    sleeve2[50:72, :30] = True
+    skin = hand | wrist
+    ys, xs = np.nonzero(skin)
+    fit = segmentation.hand_outline_centre(xs, ys, skin | sleeve2)
+    assert np.hypot(xs.mean() - 80, ys.mean() - 60) > 3
+    assert fit == pytest.approx(centre, abs=1.0)
+    # A hand in front of the torso: nothing tells sleeve from body, so no fit (centroid).
+    ys, xs = np.nonzero(hand)
+    assert segmentation.hand_outline_centre(xs, ys, np.ones((h, w), bool)) is None
+
+
 def test_a_blob_cut_by_the_border_takes_its_centre_from_the_other_view() -> None:
     # The other view sees a 40 px wide object whole, its centre 20 px right of its left edge;
     # in this view it starts at u = 75 and runs out of the 100 px wide image.
@@ -299,20 +334,12 @@ def test_sample_session_never_takes_a_distractor(sample_run) -> None:
 
 def test_sample_session_acceptance_met(sample_run) -> None:
     # Issue 4: found in >= 98 % of the frames where visible in both views, 3-D error median
-    # <= 15 mm and 90th percentile <= 30 mm, for head and hand (hand p90: see below).
+    # <= 15 mm and 90th percentile <= 30 mm, for head and hand. Measured: head 100 % 7.0/9.7,
+    # hand 100 % 9.5/23.7 (hand p90 was 30.3 with the centre of mass and no temporal filter).
     _, e = sample_run
-    found, med, p90 = _figures(e, "head")
-    assert found >= 0.98 and med <= 15 and p90 <= 30, ("head", found, med, p90)
-    found, med, p90 = _figures(e, "hand")
-    assert found >= 0.98 and med <= 15 and p90 <= 40, ("hand", found, med, p90)
-
-
-@pytest.mark.xfail(strict=True, reason="known gap, measured: hand p90 30.3 mm on s1 (limit 30): "
-                   "hands cut by the image border (frames 91-95) and 2 px centre errors in one "
-                   "view (frames 46-49)")
-def test_sample_session_hand_p90_within_30_mm(sample_run) -> None:
-    _, e = sample_run
-    assert _figures(e, "hand")[2] <= 30
+    for part in ("head", "hand"):
+        found, med, p90 = _figures(e, part)
+        assert found >= 0.98 and med <= 15 and p90 <= 30, (part, found, med, p90)
 
 
 @pytest.mark.slow
