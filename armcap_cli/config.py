@@ -129,6 +129,7 @@ class SegmentSettings:
 class TriangulateSettings:
     max_reproj_px: float = _positive("length in px")
     refine: bool = _spec("true or false")
+    smooth_frames: int = _spec("a whole number of frames in [0, 30]", 0, 30)
 
 
 @dataclass(frozen=True)

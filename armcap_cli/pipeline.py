@@ -252,6 +252,7 @@ def run_triangulate(session_path: Path, *, out: Path | None = None,
     """
     import numpy as np
 
+    from armcap_cli import point_filter
     from armcap_cli import segmentation as seg_mod
     from armcap_cli import triangulation as tri_mod
 
@@ -270,12 +271,27 @@ def run_triangulate(session_path: Path, *, out: Path | None = None,
             open(tmp, "w", encoding="utf-8", newline="") as csv_file:
         csv_file.write(tri_mod.points3d_rows_text([], header=True))
         rows = seg_mod.parse_blobs_rows(lines, str(blobs_csv))
-        for frame, left, right in progress(rows, total=len(source), desc="triangulate",
-                                           quiet=quiet):
-            tri = tri_mod.triangulate(np.array([left.head_px, left.hand_px]),
-                                      np.array([right.head_px, right.hand_px]), rig,
-                                      refine=t.refine)
-            (head, hand), (e_head, e_hand) = tri.points_mm, tri.reproj_px
+
+        def measured():
+            for frame, left, right in progress(rows, total=len(source), desc="triangulate",
+                                               quiet=quiet):
+                tri = tri_mod.triangulate(np.array([left.head_px, left.hand_px]),
+                                          np.array([right.head_px, right.hand_px]), rig,
+                                          refine=t.refine)
+                yield frame, tri.points_mm, tri.reproj_px
+
+        def trusted(row):
+            # Points over the reprojection limit must not pull their neighbours.
+            _frame, pts, err = row
+            return np.where((err <= t.max_reproj_px)[:, None], pts, np.nan)
+
+        def filtered(row, new):
+            frame, pts, err = row
+            return frame, np.where(np.isfinite(new), new, pts), err
+
+        for frame, (head, hand), (e_head, e_hand) in point_filter.filter_rows(
+                measured(), t.smooth_frames, frame_of=lambda r: r[0], points_of=trusted,
+                with_points=filtered):
             status = tri_mod.frame_status(bool(np.isfinite(e_head)), bool(np.isfinite(e_hand)),
                                           e_head, e_hand, max_reproj_px=t.max_reproj_px)
             counts[status] = counts.get(status, 0) + 1

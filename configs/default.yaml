@@ -74,6 +74,7 @@ segment:
 triangulate:
   max_reproj_px: 4.0             # head/hand points with a larger reprojection error are marked, not used
   refine: true                   # refine the linear (DLT) point by minimising reprojection error
+  smooth_frames: 3               # each point becomes a robust quadratic in time over this many frames either side (0 = off); gaps stay gaps
 
 track:
   cameras: both                  # both | left | right: silhouettes used for matching
