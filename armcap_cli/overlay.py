@@ -48,7 +48,7 @@ class ViewData:
     truth_mm: np.ndarray | None    # (4, 3) ground truth, or None
     circle_mm: np.ndarray | None   # (A, 3) elbow candidates at the similarity grid's alphas
     reason: np.ndarray | None      # (A,) uint8 reason codes (tracking.REASONS)
-    silhouette: np.ndarray | None  # (H, W) uint8: 0 background, 1 arm, 2 over head/torso
+    silhouette: np.ndarray | None  # (H, W) uint8: 0 background, 1 arm, 2 body, 3 arm on it
 
 
 def frame_circle(shoulder_mm: np.ndarray, hand_mm: np.ndarray, alpha_rad: np.ndarray, *,
@@ -111,9 +111,10 @@ def draw_circle(image: np.ndarray, circle_px: np.ndarray, reason: np.ndarray) ->
 
 
 def draw_outline(image: np.ndarray, silhouette: np.ndarray) -> None:
-    """Outline the arm silhouette (value 1) and its part over head/torso (value 2), in place."""
-    for value, colour in ((2, OUTLINE_BODY_BGR), (1, OUTLINE_ARM_BGR)):
-        mask = (silhouette == value).astype(np.uint8)
+    """Outline the arm silhouette (values 1, and 3 where seen in front of the body) and the
+    foreground over head/torso (value 2), in place."""
+    for values, colour in (((2,), OUTLINE_BODY_BGR), ((1, 3), OUTLINE_ARM_BGR)):
+        mask = np.isin(silhouette, values).astype(np.uint8)
         if not mask.any():
             continue
         contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)

@@ -17,8 +17,8 @@ one window of rows, so memory does not grow with the session.
 from __future__ import annotations
 
 from collections import deque
-from itertools import combinations
 from collections.abc import Callable, Iterable, Iterator
+from itertools import combinations
 from typing import TypeVar
 
 import numpy as np

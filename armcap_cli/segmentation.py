@@ -14,6 +14,7 @@ fail the reach and torso tests in 3-D even where their image size or shape would
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field, replace
 
 import cv2
@@ -34,6 +35,7 @@ STATUS_NO_HAND = triangulation.STATUS_NO_HAND
 SIL_OUTSIDE = 0   # background, or outside the region of interest
 SIL_ARM = 1       # foreground outside the projected head/torso: the arm
 SIL_BODY = 2      # foreground inside the projected head/torso: arm or body
+SIL_ARM_ON_BODY = 3  # inside the projected head/torso, unlike the body seen there before: arm
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -537,6 +539,101 @@ def arm_silhouette(foreground: np.ndarray, body_area: np.ndarray,
     return out
 
 
+# ---------------------------------------------------------------------------- body template
+
+
+@dataclass(frozen=True)
+class BodyTemplate:
+    """One camera's recent views of the head/torso area, in a frame that moves with the head.
+
+    `crops` are grey images (half resolution) of the same box relative to the projected head
+    point, `box_px` (x0, y0, x1, y1) full-resolution offsets from it; `age` counts frames since
+    the last crop was kept.
+    """
+
+    box_px: tuple[int, int, int, int] | None = None
+    crops: tuple[np.ndarray, ...] = ()
+    age: int = 0
+
+
+def _head_relative_crop(grey_half: np.ndarray, anchor_px: np.ndarray,
+                        box_px: tuple[int, int, int, int]) -> np.ndarray:
+    """The half-resolution grey crop (float32, NaN outside the image) of `box_px` placed at
+    `anchor_px` (the projected head point)."""
+    x0, y0, x1, y1 = box_px
+    ax, ay = int(round(anchor_px[0] / 2.0)), int(round(anchor_px[1] / 2.0))
+    cx0, cy0, cx1, cy1 = ax + x0 // 2, ay + y0 // 2, ax + x1 // 2, ay + y1 // 2
+    h, w = grey_half.shape
+    out = np.full((cy1 - cy0, cx1 - cx0), np.nan, np.float32)
+    sx0, sy0, sx1, sy1 = max(cx0, 0), max(cy0, 0), min(cx1, w), min(cy1, h)
+    if sx1 > sx0 and sy1 > sy0:
+        out[sy0 - cy0:sy1 - cy0, sx0 - cx0:sx1 - cx0] = grey_half[sy0:sy1, sx0:sx1]
+    return out
+
+
+def body_changes(frame_bgr: np.ndarray, anchor_px: np.ndarray, body_area: np.ndarray,
+                 template: BodyTemplate, *, threshold: float, history: int, stride: int,
+                 min_crops: int) -> tuple[np.ndarray | None, BodyTemplate]:
+    """Where the head/torso area no longer looks as it did: the arm in front of the body.
+
+    Background subtraction cannot see an arm in front of the torso: both are foreground. But
+    head and torso are frontoparallel and move with the head, so the torso's own appearance can
+    be learnt as the background was: the per-pixel median of the last `history` crops (one
+    every `stride` frames) of the area around the body, placed relative to the projected head
+    point. The arm moves and covers any one torso pixel for a small part of the time, so the
+    median is the torso. A pixel darker or brighter by more than `threshold` grey levels than
+    every template pixel in its 3x3 neighbourhood (half resolution: a pixel's sway and a check
+    pattern's edge are not change) is something in front of the body. Until `min_crops` crops
+    are kept the answer is None (nothing known). Returns the (H, W) bool change mask within
+    `body_area`, and the template for the next frame.
+    """
+    ys, xs = np.nonzero(body_area)
+    if ys.size == 0:
+        return None, template
+    grey = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY)
+    half = cv2.resize(grey, (grey.shape[1] // 2, grey.shape[0] // 2),
+                      interpolation=cv2.INTER_AREA).astype(np.float32)
+    box = template.box_px
+    if box is None:
+        ax, ay = float(anchor_px[0]), float(anchor_px[1])
+        box = (int(xs.min() - ax) - 4, int(ys.min() - ay) - 4,
+               int(xs.max() - ax) + 6, int(ys.max() - ay) + 6)
+        box = tuple(2 * (v // 2) for v in box)
+    crop = _head_relative_crop(half, anchor_px, box)
+    change = None
+    if len(template.crops) >= min_crops:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)   # pixels no crop has seen
+            ref = np.nanmedian(np.stack(template.crops), axis=0)
+        known = np.isfinite(ref)
+        ref_f = np.where(known, ref, 0.0).astype(np.float32)
+        k = np.ones((3, 3), np.uint8)
+        hi = cv2.dilate(ref_f, k)
+        lo = cv2.erode(np.where(known, ref, 255.0).astype(np.float32), k)
+        diff = np.maximum(crop - hi, lo - crop)
+        moved = ((diff > threshold) & known & np.isfinite(crop)).astype(np.uint8)
+        # A sleeve of the shirt's own pattern differs from it along the pattern's lines: close
+        # those into the arm's area, then drop what is thinner than a few pixels.
+        moved = cv2.morphologyEx(moved, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
+        moved = cv2.morphologyEx(moved, cv2.MORPH_OPEN, k)
+        # Back to full resolution, in image coordinates.
+        change = np.zeros(body_area.shape, bool)
+        ax, ay = int(round(anchor_px[0] / 2.0)), int(round(anchor_px[1] / 2.0))
+        cy, cx = np.nonzero(moved)
+        u, v = 2 * (cx + ax + box[0] // 2), 2 * (cy + ay + box[1] // 2)
+        for du in (0, 1):
+            for dv in (0, 1):
+                uu, vv = u + du, v + dv
+                ok = (uu >= 0) & (uu < change.shape[1]) & (vv >= 0) & (vv < change.shape[0])
+                change[vv[ok], uu[ok]] = True
+        change &= body_area
+    age = template.age + 1
+    crops = template.crops
+    if age >= stride or not crops:
+        crops, age = (*crops, crop)[-history:], 0
+    return change, BodyTemplate(box, crops, age)
+
+
 # ---------------------------------------------------------------------------- identification
 
 
@@ -569,6 +666,62 @@ class SegmentState:
     head_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))  # last head seen
     # Per camera (r_min, r_max, g_min, g_max) learnt from the subject's face, None = the default.
     skin_boxes: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
+    # Per camera the learnt look of the head/torso area (see `body_changes`).
+    body_templates: tuple[BodyTemplate, BodyTemplate] = (BodyTemplate(), BodyTemplate())
+    # Per camera the face's area (px) in the last frames where the two views agreed on it, and
+    # the head point and frame of the last such frame (see `one_view_face`).
+    head_areas: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
+    agreed_head_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    agreed_frame: int = -1
+    disagreed: int = 0   # frames in a row with a face in both views that did not agree
+
+
+# The face-area history: its length, how much of it is needed, and how old (frames) the last
+# agreed head point may be to stand in for a view.
+_AREA_HISTORY = 15
+_AREA_MIN_HISTORY = 5
+_AGREED_MAX_AGE = 30
+
+
+def faces_agree(area_left_px: float, area_right_px: float, head_mm: np.ndarray,
+                rig: StereoRig, *, tolerance: float) -> bool:
+    """Do the two views' face areas agree with one face at `head_mm`? Each camera sees it at an
+    area proportional to fx * fy / depth^2; a face half hidden by the arm, or merged with the
+    hand, in one view breaks that proportion by more than `tolerance` (a fraction)."""
+    scale = []
+    for cam in CAMERAS:
+        camera = rig.camera(cam)
+        z = float((camera.R_cam_from_world @ head_mm + camera.t_cam_from_world_mm)[2])
+        scale.append(camera.K[0, 0] * camera.K[1, 1] / max(z, 1.0) ** 2)
+    ratio = (area_left_px / area_right_px) / (scale[0] / scale[1])
+    return bool(abs(np.log(ratio)) <= np.log1p(tolerance))
+
+
+def point_on_ray_near(camera, uv_px: np.ndarray, near_mm: np.ndarray) -> np.ndarray:
+    """(3,) the point of the viewing ray of pixel `uv_px` (distorted) closest to `near_mm`."""
+    from armcap_cli import geometry
+
+    xy = geometry.undistort_pixels(np.asarray(uv_px, np.float64)[None], camera.K, camera.dist)[0]
+    d = camera.R_cam_from_world.T @ np.array([xy[0], xy[1], 1.0])
+    o = camera.centre_world_mm
+    return o + d * float(np.dot(near_mm - o, d) / np.dot(d, d))
+
+
+def one_view_face(areas_px: tuple[float, float], history: tuple[tuple[float, ...], ...],
+                  *, tolerance: float) -> int | None:
+    """Which view's face is not whole (0 left, 1 right), or None: the one whose area is off its
+    own recent median by more than half `tolerance` (and twice as much as the other's) while
+    the other's is within half of it."""
+    dev = []
+    for a, h in zip(areas_px, history, strict=True):
+        if len(h) < _AREA_MIN_HISTORY:
+            return None
+        dev.append(abs(np.log(a / float(np.median(h)))))
+    for c in (0, 1):
+        if dev[c] > np.log1p(tolerance / 2) and dev[1 - c] <= np.log1p(tolerance / 2) \
+                and dev[c] > 2 * dev[1 - c]:
+            return c
+    return None
 
 
 @dataclass(frozen=True)
@@ -714,6 +867,11 @@ def prepare_backgrounds(backgrounds_bgr: tuple[np.ndarray, np.ndarray], seg: Seg
     return left, right
 
 
+# The body template: crops kept, one every this many frames, and how many before it is used.
+_TEMPLATE_HISTORY = 15
+_TEMPLATE_STRIDE = 3
+_TEMPLATE_MIN_CROPS = 5
+
 # Weight of the newest face in the learnt skin box (the rest is the box learnt so far).
 _FACE_BOX_WEIGHT = 0.3
 # An edge of the skin box moves out only where it cuts off more than this share of the face.
@@ -856,6 +1014,29 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         for c in range(2):
             fixed = complete_cut_centre(uv[c], ext[c], uv[1 - c], ext[1 - c], size)
             views[c] = replace(views[c], **{("head_px", "hand_px")[k]: fixed})
+    measured = list(views)   # what the blob predictors follow: the images, not a fix
+    agreed = None
+    if seg.head_view_check and min(head_idx) >= 0:
+        areas = (views[0].head_area_px, views[1].head_area_px)
+        recent = state.agreed_frame >= 0 and frame - state.agreed_frame <= _AGREED_MAX_AGE
+        ref = state.agreed_head_mm if recent else head_mm
+        # Agreeing (and so becoming the reference) takes both faces within half the tolerance
+        # of their usual areas: an arm sliding over a face takes its area down step by step.
+        tol = seg.head_area_tolerance
+        usual = all(len(h) < _AREA_MIN_HISTORY
+                    or abs(np.log(a / float(np.median(h)))) <= np.log1p(tol / 2)
+                    for a, h in zip(areas, state.head_areas, strict=True))
+        agreed = bool(usual and np.all(np.isfinite(ref))
+                      and faces_agree(*areas, ref, rig, tolerance=tol / 2))
+        off = None if agreed or not recent else \
+            one_view_face(areas, state.head_areas, tolerance=tol)
+        if off is not None:
+            # A face half hidden by the arm (or merged with the hand) in one view: its centre
+            # there is not the face's. The other view's ray, at the last agreed head, is.
+            good = 1 - off
+            X = point_on_ray_near(rig.camera(CAMERAS[good]), views[good].head_px,
+                                  state.agreed_head_mm)
+            views[off] = replace(views[off], head_px=rig.camera(CAMERAS[off]).project(X[None])[0])
     for v in views:
         head_px.append(v.head_px)
         hand_px.append(v.hand_px)
@@ -865,7 +1046,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
 
     forget = seg.forget_after_misses
     new_head = tuple(t.observed(frame, v.head_px) if v.head_blob >= 0 else t.missed(
-        forget_after=forget) for t, v in zip(state.head, views, strict=True))
+        forget_after=forget) for t, v in zip(state.head, measured, strict=True))
     new_hand = tuple(t.observed(frame, v.hand_px) if v.hand_blob >= 0 else t.missed(
         forget_after=forget) for t, v in zip(state.hand, views, strict=True))
     boxes = list(state.skin_boxes)
@@ -878,11 +1059,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             if fit is not None:
                 boxes[c] = fit if boxes[c] is None else \
                     (1.0 - _FACE_BOX_WEIGHT) * boxes[c] + _FACE_BOX_WEIGHT * fit
-    new_state = SegmentState(new_head, new_hand,
-                             head_mm if np.all(np.isfinite(head_mm)) else state.head_mm,
-                             (boxes[0], boxes[1]))
-
-    sils, rois = [], []
+    sils, rois, templates = [], [], list(state.body_templates)
     for c, cam in enumerate(CAMERAS):
         if np.all(np.isfinite(head_mm)):
             camera = rig.camera(cam)
@@ -890,12 +1067,37 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                           size, margin_mm=seg.roi_margin_mm)
             area = body_area_mask(head_mm, subject, camera, size,
                                   margin_px=seg.body_mask_margin_px)
-            sils.append(arm_silhouette(fg[c], area, roi))
+            sil = arm_silhouette(fg[c], area, roi)
+            if seg.body_template:
+                anchor = camera.project(head_mm[None])[0]
+                change, templates[c] = body_changes(
+                    frames_bgr[c], anchor, area, templates[c],
+                    threshold=seg.body_change_threshold, history=_TEMPLATE_HISTORY,
+                    stride=_TEMPLATE_STRIDE, min_crops=_TEMPLATE_MIN_CROPS)
+                if change is not None:
+                    sil[change & (sil == SIL_BODY)] = SIL_ARM_ON_BODY
+            sils.append(sil)
         else:
             # Without a head there is no shoulder and no body model: nothing is called arm.
             roi = (0, 0, 0, 0)
             sils.append(np.zeros(fg[c].shape, np.uint8))
         rois.append(roi)
+    head_areas, agreed_mm, agreed_frame = state.head_areas, state.agreed_head_mm, \
+        state.agreed_frame
+    disagreed = 0 if agreed is None else (0 if agreed else state.disagreed + 1)
+    if agreed:
+        head_areas = tuple((*h, float(v.head_area_px))[-_AREA_HISTORY:]
+                           for h, v in zip(state.head_areas, views, strict=True))
+        agreed_mm, agreed_frame = head_mm, frame
+    elif disagreed > _AREA_HISTORY:
+        # Longer than an arm passes over a face: the usual areas were learnt from faces that
+        # were not whole (a session that starts with the hand at the face). Learn them again.
+        head_areas, disagreed = ((), ()), 0
+    new_state = SegmentState(new_head, new_hand,
+                             head_mm if np.all(np.isfinite(head_mm)) else state.head_mm,
+                             (boxes[0], boxes[1]), (templates[0], templates[1]),
+                             (head_areas[0], head_areas[1]), agreed_mm, agreed_frame,
+                             disagreed)
     windows = tuple((head_win[c], hand_win[c]) for c in range(2))
     result = FrameSegmentation((views[0], views[1]), head_mm, hand_mm, (sils[0], sils[1]),
                                tuple(rois), (blobs[0], blobs[1]), windows)
@@ -905,7 +1107,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
 
 # ---------------------------------------------------------------------------- debug picture
 
-_SIL_COLOURS = np.array([[0, 0, 0], [255, 255, 255], [200, 120, 60]], np.uint8)  # BGR
+_SIL_COLOURS = np.array([[0, 0, 0], [255, 255, 255], [200, 120, 60], [80, 220, 255]],
+                        np.uint8)  # BGR
 
 
 def _label_colours(n: int) -> np.ndarray:

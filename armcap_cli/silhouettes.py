@@ -2,12 +2,12 @@
 
 Format: cropped, zlib-deflated uint8 masks with a trailing index. Each mask is cropped to the box
 of its nonzero pixels, which lies inside the ROI. Why: the values (0 outside the ROI or
-background, 1 arm, 2 foreground on the projected head/torso) live in a small ROI, so cropping
-drops most of each image; deflate turns the long runs of a 3-level mask into a few
-hundred bytes (run-length in effect, at C speed, from the standard library); one file with an
-index keeps a long session from becoming tens of thousands of files and still reads any frame
-at random in one seek. The writer streams: each record goes to disk as it comes, so memory is
-flat over any session length.
+background, 1 arm, 2 foreground on the projected head/torso, 3 arm seen in front of it) live
+in a small ROI, so cropping drops most of each image; deflate turns the long runs of a
+4-level mask into a few hundred bytes (run-length in effect, at C speed, from the standard
+library); one file with an index keeps a long session from becoming tens of thousands of files
+and still reads any frame at random in one seek. The writer streams: each record goes to disk
+as it comes, so memory is flat over any session length.
 
 Layout (little endian): magic b"ARMSIL1\\n"; records; index; footer.
   record: zlib(crop bytes, row-major (h, w) uint8)
@@ -59,7 +59,7 @@ class SilhouetteWriter:
         self._closed = False
 
     def add(self, frame: int, camera: str, mask: np.ndarray) -> None:
-        """Append the (H, W) uint8 silhouette of one frame and camera (values 0, 1, 2)."""
+        """Append the (H, W) uint8 silhouette of one frame and camera (values 0..3)."""
         w, h = self.image_size_px
         if mask.shape != (h, w):
             raise ValueError(f"silhouette is {mask.shape[1]}x{mask.shape[0]}, expected {w}x{h}")

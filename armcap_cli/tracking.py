@@ -167,9 +167,11 @@ def silhouette_values(silhouette: np.ndarray, *, body_value: float, soft_radius_
     """Per-pixel match value (H, W) float32 for a silhouette label image.
 
     0 background, 1 arm, 2 head/torso area (scores `body_value`: the arm may be in front of
-    the body or not). With `soft_radius_px` > 0 an arm pixel scores min(1, d / radius), d its
-    distance to the background, so that a line along the middle of a thick sleeve beats one
-    that grazes its edge (equation 13's binary AND has a flat top as wide as the sleeve).
+    the body or not), 3 arm seen in front of the head/torso (segmentation's body template).
+    With `soft_radius_px` > 0 an arm pixel scores min(1, d / radius), d its distance to the
+    background (for value 3: to what is not arm, and never below `body_value`), so that a line
+    along the middle of a thick sleeve beats one that grazes its edge (equation 13's binary AND
+    has a flat top as wide as the sleeve).
     """
     fg = silhouette > 0
     values = np.where(silhouette == 2, np.float32(body_value), fg.astype(np.float32))
@@ -177,6 +179,13 @@ def silhouette_values(silhouette: np.ndarray, *, body_value: float, soft_radius_
         dist = _distance_to_background(fg)
         arm = silhouette == 1
         values[arm] = np.minimum(dist[arm] / np.float32(soft_radius_px), 1.0)
+        on_body = silhouette == 3
+        if on_body.any():
+            # The arm seen in front of the body: its depth is to the body around it, and it
+            # never scores below the body itself (seeing the arm there is more than not knowing).
+            seen = _distance_to_background((silhouette == 1) | on_body)
+            values[on_body] = np.clip(seen[on_body] / np.float32(soft_radius_px),
+                                      body_value, 1.0)
     return values
 
 

@@ -59,6 +59,10 @@ segment:
     max_elongation: 6.0          # a hand seen edge-on: ~190 mm long, ~30 mm thick (3.5 lost such hands)
     min_fill: 0.35
   hand_centre: outline           # outline: ellipse fitted to the hand blob's own edge (not the sleeve's, not the border); centroid: centre of mass
+  body_template: true            # learn how the head/torso area looks (median of recent frames, moving with the head); what differs from it is arm in front of the body
+  body_change_threshold: 10      # grey levels a pixel must differ from every template pixel of its 3x3 neighbourhood (noise is ~3)
+  head_view_check: true          # a face whose two views' areas disagree, one of them off its own recent median, takes its centre in that view from the other view's ray at the last agreed head
+  head_area_tolerance: 0.2       # face areas (depth-corrected) agree within this fraction
   search_margin_px: 48           # search window half-size around the predicted centre, full-resolution px
   search_growth: 2.0             # the window grows by this factor after each miss, then falls back to the whole image
   forget_after_misses: 4         # after this many misses in a row a blob's track starts afresh (whole-image search)

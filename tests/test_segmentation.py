@@ -311,7 +311,9 @@ def test_sample_session_artefacts(sample_run) -> None:
     sil = SilhouetteReader(out / "segment" / "silhouettes.bin")
     assert len(sil) == 96 and sil.image_size_px == (640, 480)
     values = set(np.unique(sil.mask(40, "left")))
-    assert values == {0, 1, 2}
+    assert {0, 1, 2} <= values <= {0, 1, 2, 3}
+    # Frame 71 has the hand in front of the torso: the body template sees it there.
+    assert (sil.mask(71, "left") == segmentation.SIL_ARM_ON_BODY).any()
     assert (out / "config.used.yaml").exists()
 
 
