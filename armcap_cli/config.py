@@ -169,6 +169,7 @@ class TrackSettings:
     match: Literal["soft", "binary"] = _spec("a matching method")
     arm_radius_mm: float = _positive("length in mm")
     prior_weight: float = _spec("a weight in [0, 1]", 0.0, 1.0)
+    reach_slack_mm: float = _spec("a length in mm >= 0", 0.0, None)
 
 
 @dataclass(frozen=True)

@@ -362,11 +362,13 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, *, quiet: b
         # alpha grid each), then the best path over the whole session.
         from armcap_cli import smoothing
 
-        cands = [tracking.frame_candidates(frame, t, head, hand, masks, rig, s.subject, s.track)
-                 for frame, t, head, hand, masks in progress(
-                     observations(), total=len(points), desc="track", quiet=quiet)]
-        choices, reasons = smoothing.smooth(cands, s.track)
-        for c, ch, r in zip(cands, choices, reasons, strict=True):
+        frames = [tracking.frame_candidate_layers(frame, t, head, hand, masks, rig, s.subject,
+                                                  s.track)
+                  for frame, t, head, hand, masks in progress(
+                      observations(), total=len(points), desc="track", quiet=quiet)]
+        choices, reasons = smoothing.smooth(frames, s.track)
+        for layers, ch, r in zip(frames, choices, reasons, strict=True):
+            c = layers[ch.layer]
             yield (tracking.result_for(c, ch.index, ch.offset, status=ch.status, note=ch.note),
                    tracking.Curve(c.score, r, c.circle))
 

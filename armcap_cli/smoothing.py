@@ -25,6 +25,35 @@ class Choice:
     offset: float       # sub-step refinement, in grid steps
     status: str
     note: str
+    layer: int = 0      # which of the frame's candidate layers (hand slides near full reach)
+
+
+@dataclass(frozen=True)
+class _Stack:
+    """A frame's candidate layers as one state vector (layer-major, alpha within a layer)."""
+
+    layers: list[Candidates]
+    score: np.ndarray    # (L * A,) float64, -inf where not legal
+    legal: np.ndarray    # (L * A,) bool
+    dirs: np.ndarray     # (L * A, 2, 3)
+    alphas: np.ndarray   # (L * A,)
+
+    @property
+    def n_alpha(self) -> int:
+        return len(self.layers[0].alphas)
+
+
+def _position(items: list, item) -> int:
+    """Index of `item` itself in `items` (candidates hold arrays: no == between them)."""
+    return next(i for i, x in enumerate(items) if x is item)
+
+
+def _stack(layers: list[Candidates]) -> _Stack:
+    ok = [c for c in layers if c.status == OK]
+    legal = np.concatenate([(c.reason == LEGAL) & np.isfinite(c.score) for c in ok])
+    score = np.where(legal, np.concatenate([c.score for c in ok]), -np.inf).astype(np.float64)
+    return _Stack(ok, score, legal, np.concatenate([c.directions() for c in ok]),
+                  np.concatenate([c.alphas for c in ok]))
 
 
 def _max_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -45,40 +74,45 @@ def _predicted(d0: np.ndarray, d1: np.ndarray, ratio: float) -> np.ndarray:
     return d1 * np.cos(theta) + np.cross(k, d1) * np.sin(theta)
 
 
-def smooth(cands: list[Candidates], settings: TrackSettings
+def smooth(frames: list[Candidates] | list[list[Candidates]], settings: TrackSettings
            ) -> tuple[list[Choice], list[np.ndarray]]:
     """Choose one alpha per frame by dynamic programming; also the per-alpha reasons.
 
-    Returns the choices and, per frame, the reason codes with SPEED / ACCEL marked on legal
-    alphas that no admissible path reaches.
+    Each frame is its `Candidates`, or a list of candidate layers (`frame_candidate_layers`:
+    near full reach, one circle per hand slide); the path may pass from a layer to another
+    within the same limits. Returns the choices (with the chosen layer) and, per frame, the
+    reason codes of the chosen layer with SPEED / ACCEL marked on legal alphas that no
+    admissible path reaches.
     """
-    n = len(cands)
-    choices: list[Choice] = [Choice(None, 0.0, c.status, c.note) for c in cands]
-    reasons = [c.reason.copy() for c in cands]
+    layers = [f if isinstance(f, list) else [f] for f in frames]
+    n = len(layers)
+    choices: list[Choice] = [Choice(None, 0.0, f[0].status, f[0].note) for f in layers]
+    marks: list[np.ndarray | None] = [None] * n   # per frame: SPEED/ACCEL over the stack
+    stacks: list[_Stack | None] = [None] * n
+    status = [OK if any(c.status == OK for c in f) else f[0].status for f in layers]
+    time_s = [f[0].time_s for f in layers]
     k = 0
     while k < n:
-        if cands[k].status != OK:
+        if status[k] != OK:
             k += 1
             continue
         start = k
         values, back, dirs = [], [], []
         breaks: set[int] = set()
-        while k < n and cands[k].status == OK:
-            c = cands[k]
-            legal = c.reason == LEGAL
-            score = np.where(legal & np.isfinite(c.score), c.score, -np.inf).astype(np.float64)
-            d = c.directions()
-            if k > start and c.time_s - cands[k - 1].time_s > tracking.HISTORY_TIMEOUT_S:
+        while k < n and status[k] == OK:
+            st = stacks[k] = _stack(layers[k])
+            score = st.score
+            if k > start and time_s[k] - time_s[k - 1] > tracking.HISTORY_TIMEOUT_S:
                 break
             if k == start:
                 values.append(score)
                 back.append(np.full(len(score), -1))
-                dirs.append(d)
+                dirs.append(st.dirs)
                 k += 1
                 continue
-            prev = cands[k - 1]
-            dt = max(c.time_s - prev.time_s, 1e-6)
-            reach = _max_angle(dirs[-1], d) <= settings.max_speed_rad_s * dt + \
+            prev = stacks[k - 1]
+            dt = max(time_s[k] - time_s[k - 1], 1e-6)
+            reach = _max_angle(dirs[-1], st.dirs) <= settings.max_speed_rad_s * dt + \
                 settings.temporal_tolerance_rad
             fast = ~(reach & np.isfinite(values[-1])[:, None]).any(axis=0)
             if len(dirs) >= 2:
@@ -86,23 +120,23 @@ def smooth(cands: list[Candidates], settings: TrackSettings
                 grand = back[-1]
                 has = grand >= 0
                 d0 = np.where(has[:, None, None], dirs[-2][np.maximum(grand, 0)], dirs[-1])
-                dt0 = max(prev.time_s - cands[k - 2].time_s, 1e-6)
+                dt0 = max(time_s[k - 1] - time_s[k - 2], 1e-6)
                 pred = _predicted(d0, dirs[-1], dt / dt0)
-                sudden = _max_angle(pred, d) > settings.max_accel_rad_s2 * dt * dt + \
+                sudden = _max_angle(pred, st.dirs) > settings.max_accel_rad_s2 * dt * dt + \
                     settings.temporal_tolerance_rad
                 allowed = reach & ~sudden
             else:
                 allowed = reach
-                sudden = np.zeros_like(reach)
-            penalty = tracking.prior_penalty(c.alphas[None, :], prev.alphas[:, None],
+            penalty = tracking.prior_penalty(st.alphas[None, :], prev.alphas[:, None],
                                              settings.prior_weight)
             total = np.where(allowed, values[-1][:, None] - penalty, -np.inf)
             best_prev = np.argmax(total, axis=0)
             best = total[best_prev, np.arange(len(score))]
             reachable = np.isfinite(best) & np.isfinite(score)
-            r = reasons[k]
-            r[legal & fast] = SPEED
-            r[legal & ~fast & ~reachable & np.isfinite(score)] = ACCEL
+            m = np.zeros(len(score), np.uint8)
+            m[st.legal & fast] = SPEED
+            m[st.legal & ~fast & ~reachable & np.isfinite(score)] = ACCEL
+            marks[k] = m
             if not reachable.any():
                 # Nothing continues a path: a new chain starts here (re-acquisition).
                 breaks.add(k)
@@ -111,22 +145,33 @@ def smooth(cands: list[Candidates], settings: TrackSettings
             else:
                 values.append(np.where(reachable, best + score, -np.inf))
                 back.append(np.where(reachable, best_prev, -1))
-            dirs.append(d)
+            dirs.append(st.dirs)
             k += 1
         # Trace back from the best end state, chain piece by chain piece.
         end = start + len(values)
         i = int(np.argmax(values[-1]))
         for j in range(end - 1, start - 1, -1):
-            c = cands[j]
+            st = stacks[j]
+            layer, a = divmod(i, st.n_alpha)
+            c = st.layers[layer]
             legal_scored = np.isfinite(c.score) & (c.reason == LEGAL)
-            offset = tracking.refine_peak(np.where(legal_scored, c.score, -np.inf), legal_scored, i)
-            status = REACQUIRED if j in breaks else OK
+            offset = tracking.refine_peak(np.where(legal_scored, c.score, -np.inf), legal_scored,
+                                          a)
+            word = REACQUIRED if j in breaks else OK
             note = c.note or ("re-acquired: no admissible path from the previous frame"
                               if j in breaks else "")
-            choices[j] = Choice(i, offset, status, note)
+            choices[j] = Choice(a, offset, word, note, _position(layers[j], c))
             if j > start:
                 prev_i = int(back[j - start][i])
                 i = prev_i if prev_i >= 0 else int(np.argmax(values[j - 1 - start]))
+    reasons = []
+    for f, ch, st, m in zip(layers, choices, stacks, marks, strict=True):
+        r = f[ch.layer].reason.copy()
+        if st is not None and m is not None and ch.index is not None:
+            lo = _position(st.layers, f[ch.layer]) * st.n_alpha
+            part = m[lo:lo + st.n_alpha]
+            r[part > 0] = part[part > 0]
+        reasons.append(r)
     return choices, reasons
 
 

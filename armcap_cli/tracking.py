@@ -8,7 +8,7 @@ reason each alpha was rejected (the paper's sections 3.3 and 4). Pure numpy; no 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -353,14 +353,34 @@ class Candidates:
 def frame_candidates(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndarray,
                      silhouettes: dict[str, np.ndarray], rig: StereoRig, subject: Subject,
                      settings: TrackSettings) -> Candidates:
-    """Elbow circle, Table 1 and collision constraints, and equation 13 for every legal alpha.
+    """Elbow circle, Table 1 and collision constraints, and equation 13 for every legal alpha;
+    near full reach, of the circle whose best match is best (see `frame_candidate_layers`)."""
+    best = None
+    for cand in frame_candidate_layers(frame, time_s, head_mm, hand_mm, silhouettes, rig,
+                                       subject, settings):
+        if best is None or _better(cand, best):
+            best = cand
+    return best
+
+
+def frame_candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndarray,
+                           silhouettes: dict[str, np.ndarray], rig: StereoRig, subject: Subject,
+                           settings: TrackSettings) -> list[Candidates]:
+    """The candidates of one frame: one circle, or near full reach one per hand slide.
+
+    Near full reach the circle's radius changes fast with |SH|: a centimetre of hand depth error
+    straightens a bent arm. The hand slid towards the shoulder by `reach_slides` gives the
+    circles of the torus of the paper's section 5; each is a layer of candidates (the sequence
+    tracker chooses among all of them, the causal one takes the best match). Layers other than
+    the first are those with status OK only.
 
     Parameters
     ----------
     head_mm, hand_mm : (3,) float64
         Triangulated head point and hand centre, world (left camera) frame; NaN if not found.
     silhouettes : {"left"|"right": (H, W) uint8}
-        Arm silhouettes (0 background, 1 arm, 2 head/torso area) of the cameras to match in.
+        Arm silhouettes (0 background, 1 arm, 2 head/torso area, 3 arm in front of it) of the
+        cameras to match in.
     """
     alphas = alpha_grid(settings.alpha_step_rad)
     n_alpha = len(alphas)
@@ -374,14 +394,64 @@ def frame_candidates(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np
                           shoulder, hand_, circle, alphas, reason, no_score)
 
     if not np.all(np.isfinite(head)):
-        return failed(NO_HEAD, _nan3(), hand if np.all(np.isfinite(hand)) else _nan3())
+        return [failed(NO_HEAD, _nan3(), hand if np.all(np.isfinite(hand)) else _nan3())]
     shoulder = body.shoulder_from_head(head, subject)
     if not np.all(np.isfinite(hand)):
-        return failed(NO_HAND, shoulder, _nan3())
+        return [failed(NO_HAND, shoulder, _nan3())]
+    reach = subject.upper_arm_mm + subject.forearm_mm
+    sh = float(np.linalg.norm(hand - shoulder))
+    layers = []
+    for slide in reach_slides(sh, reach, settings.reach_slack_mm):
+        h = hand + (shoulder - hand) * (slide / sh) if slide > 0 else hand
+        cand = _circle_candidates(frame, time_s, head, shoulder, h, silhouettes, rig, subject,
+                                  settings, alphas)
+        if slide > 0:
+            if cand.status != OK:
+                continue
+            cand = replace(cand, note=f"hand slid {slide:.0f} mm towards the shoulder "
+                           "(near full reach)")
+        layers.append(cand)
+    if layers[0].status != OK and len(layers) > 1:
+        layers = layers[1:]   # the measured hand leaves no pose, a slid one does
+    return layers
+
+
+def reach_slides(sh_mm: float, reach_mm: float, slack_mm: float) -> np.ndarray:
+    """Distances (mm) to slide the hand towards the shoulder: 0 alone unless |SH| is within
+    `slack_mm` of the arm's reach (or beyond it); then up to `slack_mm` below the reach, in
+    steps of about 10 mm."""
+    if slack_mm <= 0 or sh_mm < reach_mm - slack_mm:
+        return np.zeros(1)
+    top = sh_mm - (reach_mm - slack_mm)
+    return np.linspace(0.0, top, max(2, int(math.ceil(top / 10.0)) + 1))
+
+
+def _better(a: Candidates, b: Candidates) -> bool:
+    """Is candidate set `a` a better match than `b` (by its best legal similarity, by more than
+    a plateau's worth; a tie keeps the earlier, less slid one)?"""
+    if a.status != OK:
+        return False
+    if b.status != OK:
+        return True
+    return float(np.nanmax(a.score)) > float(np.nanmax(b.score)) + 0.01
+
+
+def _circle_candidates(frame: int, time_s: float, head: np.ndarray, shoulder: np.ndarray,
+                       hand: np.ndarray, silhouettes: dict[str, np.ndarray], rig: StereoRig,
+                       subject: Subject, settings: TrackSettings, alphas: np.ndarray
+                       ) -> Candidates:
+    """`frame_candidates` for one shoulder and hand point."""
+    n_alpha = len(alphas)
+    no_score = np.full(n_alpha, np.nan, np.float32)
+
+    def failed(status: str, note: str, reason: np.ndarray, circle=None):
+        return Candidates(frame, time_s, status, note, head, shoulder, hand, circle, alphas,
+                          reason, no_score)
+
     circle = elbow_circle(shoulder, hand, upper_arm_mm=subject.upper_arm_mm,
                           forearm_mm=subject.forearm_mm)
     if circle is None:
-        return failed(NO_LEGAL_POSE, shoulder, hand, "hand too close to the shoulder for the arm",
+        return failed(NO_LEGAL_POSE, "hand too close to the shoulder for the arm",
                       np.full(n_alpha, KINEMATIC, np.uint8))
     elbows = circle_points(circle, alphas)
     S = np.broadcast_to(shoulder, elbows.shape)
@@ -392,8 +462,8 @@ def frame_candidates(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np
     reason[(reason == LEGAL) & collide] = COLLISION
     legal = reason == LEGAL
     if not legal.any():
-        return failed(NO_LEGAL_POSE, shoulder, hand,
-                      "no alpha passes the kinematic and collision constraints", reason, circle)
+        return failed(NO_LEGAL_POSE, "no alpha passes the kinematic and collision constraints",
+                      reason, circle)
     samples = arm_samples(shoulder, elbows[legal], hand, settings.samples_per_segment)
     cams = ("left", "right") if settings.cameras == "both" else (settings.cameras,)
     total = np.zeros(int(legal.sum()))
