@@ -423,6 +423,8 @@ def reach_slides(sh_mm: float, reach_mm: float, slack_mm: float) -> np.ndarray:
     if slack_mm <= 0 or sh_mm < reach_mm - slack_mm:
         return np.zeros(1)
     top = sh_mm - (reach_mm - slack_mm)
+    if top <= 0:
+        return np.zeros(1)
     return np.linspace(0.0, top, max(2, int(math.ceil(top / 10.0)) + 1))
 
 

@@ -1,0 +1,247 @@
+"""Near full reach: the hand slid towards the shoulder (the torus of the paper's section 5), one
+candidate layer per slide; and the sequence tracker choosing among the layers."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from armcap_cli import body, config, smoothing, tracking
+from armcap_cli.rig import StereoRig
+
+SETTINGS = config.load_config().settings
+SUBJECT = SETTINGS.subject
+L1, L2 = SUBJECT.upper_arm_mm, SUBJECT.forearm_mm
+REACH = L1 + L2
+HEAD = np.array([-60.0, -180.0, 1700.0])
+SHOULDER = body.shoulder_from_head(HEAD, SUBJECT)
+
+
+def _track(**changes) -> config.TrackSettings:
+    return dataclasses.replace(SETTINGS.track, **changes)
+
+
+# ---------------------------------------------------------------------------- the slides
+
+
+def test_no_slide_far_from_full_reach_or_without_slack() -> None:
+    assert tracking.reach_slides(400.0, REACH, 40.0).tolist() == [0.0]
+    assert tracking.reach_slides(REACH - 40.5, REACH, 40.0).tolist() == [0.0]
+    # slack 0 turns it off, even beyond full reach
+    assert tracking.reach_slides(REACH - 5.0, REACH, 0.0).tolist() == [0.0]
+    assert tracking.reach_slides(REACH + 30.0, REACH, 0.0).tolist() == [0.0]
+
+
+@pytest.mark.parametrize("sh_mm", [REACH - 39.0, REACH - 25.0, REACH - 3.0, REACH, REACH + 12.0,
+                                   REACH + 60.0])
+def test_slides_run_from_the_measured_hand_to_the_slack_below_reach(sh_mm: float) -> None:
+    # The measured hand first (slide 0), the last slid hand at |SH| = reach - slack, evenly in
+    # steps of at most 10 mm (and not much less, or the layers only repeat each other).
+    slides = tracking.reach_slides(sh_mm, REACH, 40.0)
+    assert slides[0] == 0.0
+    assert slides[-1] == pytest.approx(sh_mm - (REACH - 40.0))
+    steps = np.diff(slides)
+    assert len(slides) >= 2 and np.allclose(steps, steps[0])
+    assert steps.max() <= 10.0 + 1e-9
+    if slides[-1] > 10.0:
+        assert steps.min() >= 5.0
+
+
+def test_exactly_at_reach_minus_slack_there_is_one_slide() -> None:
+    # |SH| = reach - slack leaves nothing to slide: one layer, not the measured hand twice.
+    assert tracking.reach_slides(REACH - 40.0, REACH, 40.0).tolist() == [0.0]
+
+
+# ---------------------------------------------------------------------------- one frame
+
+
+def _draw_arm(rig: StereoRig, camera: str, S, E, H, n: int = 400) -> np.ndarray:
+    """The arm's silhouette (1 on 0) in one camera: its segments projected, 5 px wide."""
+    sil = np.zeros((480, 640), np.uint8)
+    pts = rig.camera(camera).project(tracking.arm_samples(S, E[None], H, n)[0])
+    for p in np.rint(pts).astype(int):
+        if 0 <= p[0] < 640 and 0 <= p[1] < 480:
+            sil[p[1], p[0]] = 1
+    return cv2.dilate(sil, np.ones((5, 5), np.uint8))
+
+
+def _best_elbow(c: tracking.Candidates) -> tuple[np.ndarray, float]:
+    legal = (c.reason == tracking.LEGAL) & np.isfinite(c.score)
+    i, offset = tracking.find_peak(np.where(legal, c.score, -np.inf), legal,
+                                   method="exhaustive", plateau=0.0)
+    return tracking.result_for(c, i, offset).elbow_mm, float(c.score[i])
+
+
+def test_a_hand_measured_too_far_is_slid_back_and_the_bent_elbow_found(rig: StereoRig) -> None:
+    # A nearly straight arm, bent by 25 deg: |SH| is 635 mm, 15 mm short of the 650 mm reach,
+    # and the elbow is 70 mm off the shoulder-hand line. The hand measured 25 mm too far along
+    # S->H (a depth error) is beyond reach: its circle is a point, the arm straight.
+    E, H = body.angles_to_joints(np.radians([110, 40, 25, -20]), SHOULDER,
+                                 upper_arm_mm=L1, forearm_mm=L2)
+    sh = np.linalg.norm(H - SHOULDER)
+    assert REACH - 20.0 < sh < REACH - 10.0
+    measured = SHOULDER + (H - SHOULDER) * (sh + 25.0) / sh
+    sils = {c: _draw_arm(rig, c, SHOULDER, E, H) for c in ("left", "right")}
+    settings = _track(alpha_step_rad=math.radians(1.0), reach_slack_mm=40.0)
+
+    layers = tracking.frame_candidate_layers(7, 0.2, HEAD, measured, sils, rig, SUBJECT,
+                                             settings)
+    # 660 mm down to 610 mm in ~10 mm steps: six circles, the measured hand's first.
+    assert len(layers) >= 4
+    assert np.allclose(layers[0].hand_mm, measured)
+    dist = [np.linalg.norm(c.hand_mm - SHOULDER) for c in layers]
+    assert dist[-1] == pytest.approx(REACH - 40.0) and np.all(np.diff(dist) < 0)
+    for c in layers[1:]:
+        assert c.status == tracking.OK and "slid" in c.note
+        # slid along S->H: the shoulder-hand direction is kept
+        assert np.allclose(np.cross(c.hand_mm - SHOULDER, measured - SHOULDER), 0.0, atol=1e-6)
+    best = max(layers, key=lambda c: _best_elbow(c)[1])
+    elbow, _ = _best_elbow(best)
+    assert np.linalg.norm(elbow - E) < 20.0
+    # frame_candidates keeps that layer (or one scoring as well) and finds the same elbow.
+    chosen = tracking.frame_candidates(7, 0.2, HEAD, measured, sils, rig, SUBJECT, settings)
+    assert _best_elbow(chosen)[1] >= _best_elbow(best)[1] - 0.01
+    assert np.linalg.norm(_best_elbow(chosen)[0] - E) < 20.0
+
+    # Without slack: the measured hand alone, the arm straightened, the elbow far off.
+    alone = tracking.frame_candidate_layers(7, 0.2, HEAD, measured, sils, rig, SUBJECT,
+                                            _track(alpha_step_rad=math.radians(1.0),
+                                                   reach_slack_mm=0.0))
+    assert len(alone) == 1 and alone[0].circle.stretched
+    assert np.allclose(alone[0].hand_mm, measured)
+    assert np.linalg.norm(_best_elbow(alone[0])[0] - E) > 40.0
+
+
+def test_far_from_reach_there_is_one_layer_as_before(rig: StereoRig) -> None:
+    E, H = body.angles_to_joints(np.radians([115, 30, 75, -25]), SHOULDER,
+                                 upper_arm_mm=L1, forearm_mm=L2)
+    sils = {c: _draw_arm(rig, c, SHOULDER, E, H) for c in ("left", "right")}
+    layers = tracking.frame_candidate_layers(1, 0.0, HEAD, H, sils, rig, SUBJECT,
+                                             _track(reach_slack_mm=40.0))
+    off = tracking.frame_candidate_layers(1, 0.0, HEAD, H, sils, rig, SUBJECT,
+                                          _track(reach_slack_mm=0.0))
+    assert len(layers) == len(off) == 1
+    assert np.array_equal(layers[0].score, off[0].score, equal_nan=True)
+    assert layers[0].note == "" and np.allclose(layers[0].hand_mm, H)
+
+
+# ---------------------------------------------------------------------------- sequences
+
+
+SEQ = dataclasses.replace(SETTINGS.track, alpha_step_rad=math.radians(5.0), peak="sequence")
+ALPHAS = tracking.alpha_grid(SEQ.alpha_step_rad)
+_, HAND = body.angles_to_joints(np.radians([110, 40, 80, -20]), SHOULDER,
+                                upper_arm_mm=L1, forearm_mm=L2)
+SLID = HAND + (SHOULDER - HAND) * 20.0 / np.linalg.norm(HAND - SHOULDER)
+
+
+def _bump(centre_deg: float, width_deg: float = 12.0) -> np.ndarray:
+    d = np.degrees(body.wrap_angle(ALPHAS - math.radians(centre_deg)))
+    return np.exp(-0.5 * (d / width_deg) ** 2)
+
+
+def _cand(k: int, score: np.ndarray, hand: np.ndarray = HAND, *, status: str = tracking.OK,
+          fps: float = 30.0) -> tracking.Candidates:
+    circle = tracking.elbow_circle(SHOULDER, hand, upper_arm_mm=L1, forearm_mm=L2)
+    reason = np.full(len(ALPHAS), tracking.LEGAL, np.uint8)
+    return tracking.Candidates(k, k / fps, status, "", HEAD, SHOULDER, hand, circle, ALPHAS,
+                               reason, score.astype(np.float32))
+
+
+def _index(deg: float) -> int:
+    return int(np.argmin(np.abs(body.wrap_angle(ALPHAS - math.radians(deg)))))
+
+
+def test_the_path_passes_between_layers_to_the_good_match() -> None:
+    # Each frame: the measured hand (layer 0) and the hand slid 20 mm (layer 1). The arm's true
+    # peak moves steadily, 5 deg a frame, and is in layer 1 in frames 0-2 and 6-7, in layer 0
+    # in frames 3-5; the other layer has a weaker peak 150 deg away. Staying in layer 0, or
+    # taking the best of each frame's layers alone, breaks the path or picks the wrong peak.
+    # The layers' circles also exclude different arcs (as Table 1 would for two circles).
+    good = [1, 1, 1, 0, 0, 0, 1, 1]
+    arcs = (ALPHAS < math.radians(-150), ALPHAS >= math.radians(150))
+    frames = []
+    for k, g in enumerate(good):
+        true, other = _bump(60 + 5 * k), 0.6 * _bump(-90)
+        scores = (true, other) if g == 0 else (other, true)
+        layers = [_cand(k, scores[0], HAND), _cand(k, scores[1], SLID)]
+        for c, arc in zip(layers, arcs, strict=True):
+            c.reason[arc] = tracking.KINEMATIC
+            c.score[arc] = np.nan
+        frames.append(layers)
+    choices, reasons = smoothing.smooth(frames, SEQ)
+    assert [c.layer for c in choices] == good
+    assert [c.index for c in choices] == [_index(60 + 5 * k) for k in range(len(good))]
+    assert all(c.status == tracking.OK for c in choices)
+    assert all(abs(c.offset) < 0.05 for c in choices)   # symmetric peaks on the grid
+    # The reasons are those of the chosen layer: one per alpha, its own arc excluded.
+    for r, g in zip(reasons, good, strict=True):
+        assert r.shape == ALPHAS.shape
+        assert np.array_equal(r == tracking.KINEMATIC, arcs[g])
+
+
+def test_a_layer_switch_obeys_the_speed_limit_on_that_layers_own_directions() -> None:
+    # A second circle from a hand 150 mm nearer the shoulder: at any alpha its segments point
+    # more than 20 deg away from the first circle's at 60 deg, beyond one frame's reach at
+    # 30 fps. Its better match in frame 2 cannot be taken; the arm stays on the first circle.
+    near = HAND + (SHOULDER - HAND) * 150.0 / np.linalg.norm(HAND - SHOULDER)
+    frames = [_cand(0, _bump(60)), _cand(1, _bump(60)),
+              [_cand(2, 0.5 * _bump(60)), _cand(2, _bump(60), near)]]
+    choices, _ = smoothing.smooth(frames, SEQ)
+    assert [c.layer for c in choices] == [0, 0, 0]
+    assert [c.index for c in choices] == [_index(60)] * 3
+    assert all(c.status == tracking.OK for c in choices)
+
+
+def _plain_cases() -> list[list[tracking.Candidates]]:
+    """The sequences of test_smoothing: an ambiguous first frame, alternating peaks the speed
+    limit forbids, a jump with no admissible path, and a frame without a hand and a gap."""
+    def only_near(c, centre_deg, half_deg=30.0):
+        far = np.abs(body.wrap_angle(ALPHAS - math.radians(centre_deg))) > math.radians(half_deg)
+        c.reason[far] = tracking.KINEMATIC
+        c.score[far] = np.nan
+        return c
+
+    first = np.maximum(_bump(60), _bump(-90) * 1.0001)
+    return [
+        [_cand(0, first)] + [_cand(k, _bump(60 + 2 * k)) for k in range(1, 12)],
+        [_cand(k, _bump(0 if k % 2 else 150)) for k in range(8)],
+        [only_near(_cand(k, _bump(0)), 0) for k in range(5)]
+        + [only_near(_cand(k, _bump(150)), 150) for k in range(5, 7)],
+        [_cand(0, _bump(10)), _cand(1, _bump(12)),
+         _cand(2, np.full(len(ALPHAS), np.nan), status=tracking.NO_HAND),
+         _cand(30, _bump(-120)), _cand(31, _bump(-118))],
+    ]
+
+
+def test_plain_candidates_and_single_layers_choose_the_same() -> None:
+    for cands in _plain_cases():
+        plain, plain_reasons = smoothing.smooth(cands, SEQ)
+        wrapped, wrapped_reasons = smoothing.smooth([[c] for c in cands], SEQ)
+        assert plain == wrapped
+        assert all(c.layer == 0 for c in plain)
+        for a, b in zip(plain_reasons, wrapped_reasons, strict=True):
+            assert np.array_equal(a, b)
+    # the known answers still hold: the reacquisition and its SPEED marks, the NO_HAND frame
+    cands = _plain_cases()[2]
+    choices, reasons = smoothing.smooth(cands, SEQ)
+    assert [c.status for c in choices] == ["ok"] * 5 + ["reacquired", "ok"]
+    assert (reasons[5] == tracking.SPEED).sum() == (cands[5].reason == tracking.LEGAL).sum()
+    gap = smoothing.smooth(_plain_cases()[3], SEQ)[0]
+    assert gap[2].index is None and gap[2].status == tracking.NO_HAND
+
+
+def test_a_layer_worse_everywhere_changes_nothing() -> None:
+    # A second circle from the same hand that matches half as well: never on the best path.
+    for cands in _plain_cases():
+        plain, plain_reasons = smoothing.smooth(cands, SEQ)
+        worse = [dataclasses.replace(c, score=c.score * np.float32(0.5)) for c in cands]
+        layered, layered_reasons = smoothing.smooth(
+            [[c, w] for c, w in zip(cands, worse, strict=True)], SEQ)
+        assert layered == plain
+        for a, b in zip(plain_reasons, layered_reasons, strict=True):
+            assert np.array_equal(a, b)
