@@ -232,7 +232,8 @@ def hand_outline_centre(xs: np.ndarray, ys: np.ndarray, foreground: np.ndarray, 
     if xs.size < 30:
         return None
     h_img, w_img = foreground.shape
-    pad = 3
+    span = max(xs.max() - xs.min(), ys.max() - ys.min()) + 1
+    pad = 3 + int(span) // 2   # room for the part of the hand under the sleeve
     x0, y0 = int(xs.min()) - pad, int(ys.min()) - pad
     w, h = int(xs.max()) + pad + 1 - x0, int(ys.max()) + pad + 1 - y0
     blob = np.zeros((h, w), np.uint8)
@@ -257,18 +258,24 @@ def hand_outline_centre(xs: np.ndarray, ys: np.ndarray, foreground: np.ndarray, 
     other = np.ones((h, w), np.uint8)  # outside the image counts as an occluder
     other[gy0 - y0:gy1 - y0, gx0 - x0:gx1 - x0] = foreground[gy0:gy1, gx0:gx1]
     other &= 1 - blob
+    seen = other | blob   # foreground: the hand, or something that may hide it
     other = cv2.dilate(other, np.ones((5, 5), np.uint8))
     own = other[edge[:, 1] - y0, edge[:, 0] - x0] == 0
     if own.mean() < min_true_edge or own.sum() < 12:
         return None
-    (cx, cy), (d1, d2), _angle = cv2.fitEllipseAMS(edge[own].astype(np.float32))
-    span = max(xs.max() - xs.min(), ys.max() - ys.min()) + 1
-    if not (np.isfinite(cx) and np.isfinite(cy)) or max(d1, d2) > 2.5 * span:
+    (cx, cy), (d1, d2), angle = cv2.fitEllipseAMS(edge[own].astype(np.float32))
+    if not (np.isfinite(cx) and np.isfinite(cy) and np.isfinite(d1) and np.isfinite(d2)) \
+            or max(d1, d2) > 2.5 * span or min(d1, d2) < 2:
         return None
-    centre = np.array([cx, cy])
-    if np.hypot(*(centre - [xs.mean(), ys.mean()])) > 0.5 * span:
+    # A fit to a few arcs can go anywhere (a sleeve's skin-coloured checks joined to the blob
+    # give it edges of their own): the ellipse must hold the hand and lie on foreground.
+    fitted = np.zeros((h, w), np.uint8)
+    cv2.ellipse(fitted, ((cx - x0, cy - y0), (d1, d2), angle), 1, thickness=-1)
+    area = int(fitted.sum())
+    if area == 0 or (fitted & hand).sum() < 0.85 * hand.sum() \
+            or (fitted & seen).sum() < 0.9 * area:
         return None
-    return centre
+    return np.array([cx, cy])
 
 
 def blob_extent(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
@@ -323,7 +330,8 @@ def complete_cut_centre(uv_px: np.ndarray, extent_px: np.ndarray, other_uv_px: n
     other view shows how far the centre lies from that edge. The offset is taken as it is: a
     stereo pair sees the object from about the same distance with about the same focal length
     (scaling it by the extents across the cut was worse: the cut narrows the blob too). An axis
-    cut in both views, or on both sides, keeps the centroid.
+    cut in both views, or on both sides, or where the cut blob is no shorter than the whole
+    one, keeps the centroid.
     """
     w, h = image_size_px
     out = np.array(uv_px, np.float64)
@@ -332,6 +340,10 @@ def complete_cut_centre(uv_px: np.ndarray, extent_px: np.ndarray, other_uv_px: n
         lo, hi = extent_px[a] <= 0, extent_px[a + 2] >= size[a] - 1
         other_cut = other_extent_px[a] <= 0 or other_extent_px[a + 2] >= size[a] - 1
         if lo == hi or other_cut:
+            continue
+        if extent_px[a + 2] - extent_px[a] >= other_extent_px[a + 2] - other_extent_px[a]:
+            # As long as the whole one: the border took nothing (the blob only touches it), or
+            # the blob has taken in something else (skin-coloured checks of the sleeve).
             continue
         if hi:
             out[a] = extent_px[a] + (other_uv_px[a] - other_extent_px[a])

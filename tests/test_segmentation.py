@@ -244,6 +244,11 @@ def test_a_blob_cut_by_the_border_takes_its_centre_from_the_other_view() -> None
         == pytest.approx(other_uv)
     assert segmentation.complete_cut_centre(cut_uv, cut_ext, cut_uv, cut_ext, (100, 60)) \
         == pytest.approx(cut_uv)
+    # Touching the border but as long as the whole one (here it took in something else, 30 px
+    # more above): nothing was cut, the centroid stays.
+    long_ext = np.array([50.0, 0.0, 99.0, 40.0])
+    assert segmentation.complete_cut_centre(cut_uv, long_ext, other_uv, other_ext, (100, 60)) \
+        == pytest.approx(cut_uv)
 
 
 def test_silhouette_values_roi_and_body_area(settings, rig) -> None:
