@@ -56,10 +56,11 @@ def _stack(layers: list[Candidates]) -> _Stack:
                   np.concatenate([c.alphas for c in ok]))
 
 
-def _max_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Largest angle (P, C) over the two segments between directions a (P, 2, 3), b (C, 2, 3)."""
-    dots = np.clip(np.einsum("psk,csk->pcs", a, b), -1.0, 1.0)
-    return np.arccos(dots.min(axis=-1))
+def _within(a: np.ndarray, b: np.ndarray, limit_rad: float) -> np.ndarray:
+    """(P, C) bool: do both segments turn by at most `limit_rad` between directions a (P, 2, 3)
+    and b (C, 2, 3)? Compared as cosines (one matrix product per segment, no arccos)."""
+    cos_limit = np.cos(min(max(limit_rad, 0.0), np.pi))
+    return (a[:, 0] @ b[:, 0].T >= cos_limit) & (a[:, 1] @ b[:, 1].T >= cos_limit)
 
 
 def _predicted(d0: np.ndarray, d1: np.ndarray, ratio: float) -> np.ndarray:
@@ -112,8 +113,8 @@ def smooth(frames: list[Candidates] | list[list[Candidates]], settings: TrackSet
                 continue
             prev = stacks[k - 1]
             dt = max(time_s[k] - time_s[k - 1], 1e-6)
-            reach = _max_angle(dirs[-1], st.dirs) <= settings.max_speed_rad_s * dt + \
-                settings.temporal_tolerance_rad
+            reach = _within(dirs[-1], st.dirs, settings.max_speed_rad_s * dt
+                            + settings.temporal_tolerance_rad)
             fast = ~(reach & np.isfinite(values[-1])[:, None]).any(axis=0)
             if len(dirs) >= 2:
                 # The acceleration limit along each predecessor's own best path.
@@ -122,8 +123,8 @@ def smooth(frames: list[Candidates] | list[list[Candidates]], settings: TrackSet
                 d0 = np.where(has[:, None, None], dirs[-2][np.maximum(grand, 0)], dirs[-1])
                 dt0 = max(time_s[k - 1] - time_s[k - 2], 1e-6)
                 pred = _predicted(d0, dirs[-1], dt / dt0)
-                sudden = _max_angle(pred, st.dirs) > settings.max_accel_rad_s2 * dt * dt + \
-                    settings.temporal_tolerance_rad
+                sudden = ~_within(pred, st.dirs, settings.max_accel_rad_s2 * dt * dt
+                                  + settings.temporal_tolerance_rad)
                 allowed = reach & ~sudden
             else:
                 allowed = reach

@@ -401,9 +401,10 @@ def frame_candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_
     reach = subject.upper_arm_mm + subject.forearm_mm
     sh = float(np.linalg.norm(hand - shoulder))
     layers = []
+    values = match_values_by_camera(silhouettes, hand, rig, settings)
     for slide in reach_slides(sh, reach, settings.reach_slack_mm):
         h = hand + (shoulder - hand) * (slide / sh) if slide > 0 else hand
-        cand = _circle_candidates(frame, time_s, head, shoulder, h, silhouettes, rig, subject,
+        cand = _circle_candidates(frame, time_s, head, shoulder, h, values, rig, subject,
                                   settings, alphas)
         if slide > 0:
             if cand.status != OK:
@@ -438,11 +439,29 @@ def _better(a: Candidates, b: Candidates) -> bool:
     return float(np.nanmax(a.score)) > float(np.nanmax(b.score)) + 0.01
 
 
+def match_values_by_camera(silhouettes: dict[str, np.ndarray], hand_mm: np.ndarray,
+                           rig: StereoRig, settings: TrackSettings) -> dict[str, np.ndarray]:
+    """Per camera matched (`track.cameras`), the per-pixel match values of its silhouette; the
+    soft match's radius is the arm's at the hand's depth."""
+    cams = ("left", "right") if settings.cameras == "both" else (settings.cameras,)
+    out = {}
+    for cam in cams:
+        camera = rig.camera(cam)
+        depth_mm = geometry.to_camera(hand_mm, camera.R_cam_from_world,
+                                      camera.t_cam_from_world_mm)[2]
+        soft = settings.arm_radius_mm * camera.K[0, 0] / max(depth_mm, 1.0) \
+            if settings.match == "soft" else 0.0
+        out[cam] = silhouette_values(silhouettes[cam], body_value=settings.body_region_value,
+                                     soft_radius_px=soft)
+    return out
+
+
 def _circle_candidates(frame: int, time_s: float, head: np.ndarray, shoulder: np.ndarray,
-                       hand: np.ndarray, silhouettes: dict[str, np.ndarray], rig: StereoRig,
+                       hand: np.ndarray, match_values: dict[str, np.ndarray], rig: StereoRig,
                        subject: Subject, settings: TrackSettings, alphas: np.ndarray
                        ) -> Candidates:
-    """`frame_candidates` for one shoulder and hand point."""
+    """`frame_candidates` for one shoulder and hand point, matched against `match_values`
+    (`match_values_by_camera`, computed once for all the layers of a frame)."""
     n_alpha = len(alphas)
     no_score = np.full(n_alpha, np.nan, np.float32)
 
@@ -467,19 +486,12 @@ def _circle_candidates(frame: int, time_s: float, head: np.ndarray, shoulder: np
         return failed(NO_LEGAL_POSE, "no alpha passes the kinematic and collision constraints",
                       reason, circle)
     samples = arm_samples(shoulder, elbows[legal], hand, settings.samples_per_segment)
-    cams = ("left", "right") if settings.cameras == "both" else (settings.cameras,)
     total = np.zeros(int(legal.sum()))
-    for cam in cams:
-        camera = rig.camera(cam)
-        depth_mm = geometry.to_camera(hand, camera.R_cam_from_world, camera.t_cam_from_world_mm)[2]
-        soft = settings.arm_radius_mm * camera.K[0, 0] / max(depth_mm, 1.0) \
-            if settings.match == "soft" else 0.0
-        values = silhouette_values(silhouettes[cam], body_value=settings.body_region_value,
-                                   soft_radius_px=soft)
-        total += silhouette_similarity(camera.project(samples), values,
+    for cam, values in match_values.items():
+        total += silhouette_similarity(rig.camera(cam).project(samples), values,
                                        width_px=settings.arm_width_px)
     score = no_score.copy()
-    score[legal] = total / len(cams)
+    score[legal] = total / len(match_values)
     return Candidates(frame, time_s, OK, "stretched" if circle.stretched else "", head, shoulder,
                       hand, circle, alphas, reason, score)
 
