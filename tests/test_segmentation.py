@@ -350,8 +350,6 @@ def test_sample_session_acceptance_met(sample_run) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known gap, measured: head 3-D error median 89 mm (easy) "
-                   "and p90 32 mm (standard) on these renders; see the issue-4 report")
 @pytest.mark.parametrize("variant,seed", [("easy", 2), ("standard", 2)])
 def test_rendered_session_meets_the_acceptance_figures(tmp_path, settings, variant, seed
                                                        ) -> None:
