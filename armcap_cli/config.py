@@ -170,6 +170,7 @@ class TrackSettings:
     arm_radius_mm: float = _positive("length in mm")
     prior_weight: float = _spec("a weight in [0, 1]", 0.0, 1.0)
     reach_slack_mm: float = _spec("a length in mm >= 0", 0.0, None)
+    slide_cost: float = _spec("a similarity in [0, 1]", 0.0, 1.0)
 
 
 @dataclass(frozen=True)

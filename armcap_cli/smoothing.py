@@ -48,10 +48,12 @@ def _position(items: list, item) -> int:
     return next(i for i, x in enumerate(items) if x is item)
 
 
-def _stack(layers: list[Candidates]) -> _Stack:
+def _stack(layers: list[Candidates], settings: TrackSettings) -> _Stack:
     ok = [c for c in layers if c.status == OK]
     legal = np.concatenate([(c.reason == LEGAL) & np.isfinite(c.score) for c in ok])
-    score = np.where(legal, np.concatenate([c.score for c in ok]), -np.inf).astype(np.float64)
+    scores = [c.score.astype(np.float64) - tracking.slide_cost(c.slide_residual_mm, settings)
+              for c in ok]
+    score = np.where(legal, np.concatenate(scores), -np.inf)
     return _Stack(ok, score, legal, np.concatenate([c.directions() for c in ok]),
                   np.concatenate([c.alphas for c in ok]))
 
@@ -101,7 +103,7 @@ def smooth(frames: list[Candidates] | list[list[Candidates]], settings: TrackSet
         values, back, dirs = [], [], []
         breaks: set[int] = set()
         while k < n and status[k] == OK:
-            st = stacks[k] = _stack(layers[k])
+            st = stacks[k] = _stack(layers[k], settings)
             score = st.score
             if k > start and time_s[k] - time_s[k - 1] > tracking.HISTORY_TIMEOUT_S:
                 break

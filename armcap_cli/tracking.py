@@ -342,6 +342,9 @@ class Candidates:
     alphas: np.ndarray        # (A,)
     reason: np.ndarray        # (A,) uint8: LEGAL, KINEMATIC, COLLISION or NOT_TESTED
     score: np.ndarray         # (A,) float32 similarity, NaN where not scored
+    # How far the hand was slid towards the shoulder beyond what brings |SH| within the arm's
+    # reach (reach layers): a residual of the measured hand, which `slide_cost` charges.
+    slide_residual_mm: float = 0.0
 
     def directions(self) -> np.ndarray:
         """Unit directions (A, 2, 3) of upper arm and forearm for every alpha."""
@@ -358,9 +361,22 @@ def frame_candidates(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np
     best = None
     for cand in frame_candidate_layers(frame, time_s, head_mm, hand_mm, silhouettes, rig,
                                        subject, settings):
-        if best is None or _better(cand, best):
+        if best is None or _better(cand, best, settings):
             best = cand
     return best
+
+
+def slide_cost(residual_mm: float, settings: TrackSettings) -> float:
+    """What sliding the hand costs, in similarity: `track.slide_cost` per (residual / 20 mm)^2.
+
+    The measured hand is a measurement (its depth good to ~20 mm): a slide is a residual of it,
+    except the part that only brings an impossible |SH| (longer than the arm) within reach.
+    Without a cost the silhouette's slight preference for a more bent arm takes the largest
+    slide the slack allows (sample s1, frames 66-79: theta_e 40 deg where it is 27)."""
+    return settings.slide_cost * (residual_mm / SLIDE_SCALE_MM) ** 2
+
+
+SLIDE_SCALE_MM = 20.0
 
 
 def frame_candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndarray,
@@ -410,7 +426,8 @@ def frame_candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_
             if cand.status != OK:
                 continue
             cand = replace(cand, note=f"hand slid {slide:.0f} mm towards the shoulder "
-                           "(near full reach)")
+                           "(near full reach)",
+                           slide_residual_mm=float(max(slide - max(sh - reach, 0.0), 0.0)))
         layers.append(cand)
     if layers[0].status != OK and len(layers) > 1:
         layers = layers[1:]   # the measured hand leaves no pose, a slid one does
@@ -429,14 +446,15 @@ def reach_slides(sh_mm: float, reach_mm: float, slack_mm: float) -> np.ndarray:
     return np.linspace(0.0, top, max(2, int(math.ceil(top / 10.0)) + 1))
 
 
-def _better(a: Candidates, b: Candidates) -> bool:
-    """Is candidate set `a` a better match than `b` (by its best legal similarity, by more than
-    a plateau's worth; a tie keeps the earlier, less slid one)?"""
+def _better(a: Candidates, b: Candidates, settings: TrackSettings) -> bool:
+    """Is candidate set `a` a better match than `b` (by its best legal similarity less its
+    `slide_cost`, by more than a plateau's worth; a tie keeps the earlier, less slid one)?"""
     if a.status != OK:
         return False
     if b.status != OK:
         return True
-    return float(np.nanmax(a.score)) > float(np.nanmax(b.score)) + 0.01
+    return float(np.nanmax(a.score)) - slide_cost(a.slide_residual_mm, settings) > \
+        float(np.nanmax(b.score)) - slide_cost(b.slide_residual_mm, settings) + 0.01
 
 
 def match_values_by_camera(silhouettes: dict[str, np.ndarray], hand_mm: np.ndarray,

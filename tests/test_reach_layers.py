@@ -245,3 +245,45 @@ def test_a_layer_worse_everywhere_changes_nothing() -> None:
         assert layered == plain
         for a, b in zip(plain_reasons, layered_reasons, strict=True):
             assert np.array_equal(a, b)
+
+
+# ---------------------------------------------------------------------------- the slide's cost
+
+
+def test_a_slide_costs_its_residual_squared_and_bringing_sh_within_reach_is_free(
+        rig: StereoRig) -> None:
+    settings = _track(slide_cost=0.03, reach_slack_mm=40.0, alpha_step_rad=math.radians(2.0))
+    assert tracking.slide_cost(0.0, settings) == 0.0
+    assert tracking.slide_cost(20.0, settings) == pytest.approx(0.03)
+    assert tracking.slide_cost(40.0, settings) == pytest.approx(0.12)
+    # A hand measured 10 mm beyond reach: the first 10 mm of any slide are free.
+    E, H = body.angles_to_joints(np.radians([110, 40, 25, -20]), SHOULDER,
+                                 upper_arm_mm=L1, forearm_mm=L2)
+    measured = SHOULDER + (H - SHOULDER) / np.linalg.norm(H - SHOULDER) * (REACH + 10.0)
+    sils = {c: _draw_arm(rig, c, SHOULDER, E, H) for c in ("left", "right")}
+    layers = tracking.frame_candidate_layers(3, 0.1, HEAD, measured, sils, rig, SUBJECT,
+                                             settings)
+    assert len(layers) >= 4 and layers[0].slide_residual_mm == 0.0
+    for c in layers[1:]:
+        slide = np.linalg.norm(measured - SHOULDER) - np.linalg.norm(c.hand_mm - SHOULDER)
+        assert c.slide_residual_mm == pytest.approx(max(slide - 10.0, 0.0), abs=1e-6)
+
+
+def test_the_sequence_keeps_the_measured_hand_unless_a_slide_matches_clearly_better() -> None:
+    # Two layers a frame: the measured hand, and one slid 30 mm that matches 0.02 better
+    # everywhere (a silhouette's slight liking for a more bent arm). The cost of 30 mm
+    # (0.03 * 1.5^2 = 0.0675) outweighs it; without a cost the slide wins every frame.
+    frames = []
+    for k in range(6):
+        base = _bump(40 + 3 * k)
+        slid = dataclasses.replace(_cand(k, base + 0.02, SLID), slide_residual_mm=30.0)
+        frames.append([_cand(k, base, HAND), slid])
+    costly = dataclasses.replace(SEQ, slide_cost=0.03)
+    assert [c.layer for c in smoothing.smooth(frames, costly)[0]] == [0] * 6
+    free = dataclasses.replace(SEQ, slide_cost=0.0)
+    assert [c.layer for c in smoothing.smooth(frames, free)[0]] == [1] * 6
+    # A slide that matches much better (0.2) is still taken.
+    frames = [[_cand(k, _bump(40 + 3 * k), HAND),
+               dataclasses.replace(_cand(k, _bump(40 + 3 * k) + 0.2, SLID),
+                                   slide_residual_mm=30.0)] for k in range(6)]
+    assert [c.layer for c in smoothing.smooth(frames, costly)[0]] == [1] * 6
