@@ -19,7 +19,7 @@ import numpy as np
 
 from armcap_cli import body, tracking
 from armcap_cli.errors import StageError
-from armcap_cli.trajectory import ANGLES, JOINTS, Trajectory
+from armcap_cli.trajectory import ANGLES, JOINTS, Trajectory, read_csv_table
 from armcap_cli.triangulation import POINTS3D_COLUMNS, Points3D
 
 UNDEFINED_WITHIN_RAD = math.radians(10.0)
@@ -278,20 +278,12 @@ def read_visibility(path: Path | str) -> Visibility:
         Missing file, missing column, or a field that is not a number.
     """
     path = Path(path)
-    try:
-        with open(path, newline="", encoding="utf-8") as f:
-            rows = [row for row in csv.reader(f) if row]
-    except FileNotFoundError:
-        raise StageError(f"{path}: not found; name the session's truth/visibility.csv with "
-                         "--visibility") from None
-    if not rows:
-        raise StageError(f"{path}: empty; expected a header row")
-    header = [h.strip() for h in rows[0]]
-    missing = [c for c in VISIBILITY_COLUMNS if c not in header]
-    if missing:
-        raise StageError(f"{path}: missing column(s) {', '.join(missing)}")
-    values = np.empty((len(rows) - 1, len(VISIBILITY_COLUMNS)))
-    for k, row in enumerate(rows[1:]):
+    header, rows = read_csv_table(path, VISIBILITY_COLUMNS,
+                                  not_found_hint="; name the session's truth/visibility.csv "
+                                  "with --visibility")
+    rows = [row for row in rows if row]
+    values = np.empty((len(rows), len(VISIBILITY_COLUMNS)))
+    for k, row in enumerate(rows):
         for j, name in enumerate(VISIBILITY_COLUMNS):
             i = header.index(name)
             text = row[i].strip() if i < len(row) else ""

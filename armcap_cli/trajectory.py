@@ -68,13 +68,18 @@ class Trajectory:
         return getattr(self, f"{name}_mm")
 
 
-def _read(path: Path, required: tuple[str, ...]) -> tuple[list[str], list[list[str]]]:
+def read_csv_table(path: Path, required: tuple[str, ...], *, not_found_hint: str = ""
+                   ) -> tuple[list[str], list[list[str]]]:
+    """Header (stripped) and rows of a CSV file that must have the `required` columns.
+
+    Raises `StageError` naming the file: not found (plus `not_found_hint`), empty, or missing
+    columns."""
     path = Path(path)
     try:
         with open(path, newline="", encoding="utf-8") as f:
             rows = list(csv.reader(f))
     except FileNotFoundError:
-        raise StageError(f"{path}: not found") from None
+        raise StageError(f"{path}: not found{not_found_hint}") from None
     if not rows:
         raise StageError(f"{path}: empty; expected a header row")
     header = [h.strip() for h in rows[0]]
@@ -101,7 +106,8 @@ def _column(path: Path, header: list[str], rows: list[list[str]], name: str) -> 
 def read_csv_trajectory(path: Path | str, *, ground_truth: bool = False) -> Trajectory:
     """Read trajectory.csv, or ground_truth.csv with `ground_truth=True`."""
     path = Path(path)
-    header, rows = _read(path, GROUND_TRUTH_COLUMNS if ground_truth else TRAJECTORY_COLUMNS)
+    header, rows = read_csv_table(path, GROUND_TRUTH_COLUMNS if ground_truth
+                                  else TRAJECTORY_COLUMNS)
 
     def col(name: str) -> np.ndarray:
         return _column(path, header, rows, name)
