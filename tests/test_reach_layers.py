@@ -9,6 +9,7 @@ import math
 import cv2
 import numpy as np
 import pytest
+from test_tracking import _draw_arm as thin_arm
 
 from armcap_cli import body, config, smoothing, tracking
 from armcap_cli.rig import StereoRig
@@ -59,14 +60,9 @@ def test_exactly_at_reach_minus_slack_there_is_one_slide() -> None:
 # ---------------------------------------------------------------------------- one frame
 
 
-def _draw_arm(rig: StereoRig, camera: str, S, E, H, n: int = 400) -> np.ndarray:
+def _draw_arm(rig: StereoRig, camera: str, S, E, H) -> np.ndarray:
     """The arm's silhouette (1 on 0) in one camera: its segments projected, 5 px wide."""
-    sil = np.zeros((480, 640), np.uint8)
-    pts = rig.camera(camera).project(tracking.arm_samples(S, E[None], H, n)[0])
-    for p in np.rint(pts).astype(int):
-        if 0 <= p[0] < 640 and 0 <= p[1] < 480:
-            sil[p[1], p[0]] = 1
-    return cv2.dilate(sil, np.ones((5, 5), np.uint8))
+    return cv2.dilate(thin_arm(rig, camera, S, E, H), np.ones((5, 5), np.uint8))
 
 
 def _best_elbow(c: tracking.Candidates) -> tuple[np.ndarray, float]:
