@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
-from armcap_cli import body, triangulation
+from armcap_cli import body, geometry, triangulation
 from armcap_cli.config import BlobShape, SegmentSettings, SkinSettings, Subject
 from armcap_cli.rig import StereoRig
 
@@ -202,14 +202,36 @@ def shape_fits(blobs: SkinBlobs, shape: BlobShape) -> np.ndarray:
             & (blobs.elongation <= shape.max_elongation) & (blobs.fill >= shape.min_fill))
 
 
+@dataclass(frozen=True)
+class BlobPart:
+    """One blob's full-resolution pixels (see `blob_pixels`) and what is measured from them."""
+
+    xs: np.ndarray          # (N,) int64
+    ys: np.ndarray          # (N,) int64
+    uv_px: np.ndarray       # (2,) centre of mass
+    area_px: float
+    extent_px: np.ndarray   # (4,) float64 u0, v0, u1, v1 (inclusive)
+
+
+def measure_part(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
+                 ) -> BlobPart:
+    """The pixels of blob `index` in its window, gathered once, with their centre of mass, area
+    and extent; without any (all too dark), the coarse blob's centroid, area and box."""
+    xs, ys = blob_pixels(blobs, index, min_relative_intensity=min_relative_intensity)
+    if ys.size == 0:
+        x0, y0, x1, y1 = blobs.bboxes_px[index]
+        return BlobPart(xs, ys, blobs.centroids_px[index].copy(), float(blobs.areas_px[index]),
+                        np.array([x0, y0, x1 - 1, y1 - 1], np.float64))
+    return BlobPart(xs, ys, np.array([xs.mean(), ys.mean()]), float(ys.size),
+                    np.array([xs.min(), ys.min(), xs.max(), ys.max()], np.float64))
+
+
 def refine_centroid(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
                     ) -> tuple[np.ndarray, float]:
     """Centre of mass (2,) px and area px of blob `index` at full resolution in its window
     (see `blob_pixels`)."""
-    xs, ys = blob_pixels(blobs, index, min_relative_intensity=min_relative_intensity)
-    if ys.size == 0:
-        return blobs.centroids_px[index].copy(), float(blobs.areas_px[index])
-    return np.array([xs.mean(), ys.mean()]), float(ys.size)
+    part = measure_part(blobs, index, min_relative_intensity=min_relative_intensity)
+    return part.uv_px, part.area_px
 
 
 def hand_outline_centre(xs: np.ndarray, ys: np.ndarray, foreground: np.ndarray, *,
@@ -276,16 +298,6 @@ def hand_outline_centre(xs: np.ndarray, ys: np.ndarray, foreground: np.ndarray, 
             or (fitted & seen).sum() < 0.9 * area:
         return None
     return np.array([cx, cy])
-
-
-def blob_extent(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
-                ) -> np.ndarray:
-    """(4,) float64 u0, v0, u1, v1 (inclusive) of the pixels `refine_centroid` averages."""
-    xs, ys = blob_pixels(blobs, index, min_relative_intensity=min_relative_intensity)
-    if ys.size == 0:
-        x0, y0, x1, y1 = blobs.bboxes_px[index]
-        return np.array([x0, y0, x1 - 1, y1 - 1], np.float64)
-    return np.array([xs.min(), ys.min(), xs.max(), ys.max()], np.float64)
 
 
 def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
@@ -566,6 +578,22 @@ class BodyTemplate:
     box_px: tuple[int, int, int, int] | None = None
     crops: tuple[np.ndarray, ...] = ()
     age: int = 0
+    # (known, hi, lo) of the crops' median, kept with them (`_template_bounds`); None when empty.
+    bounds: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+
+def _template_bounds(crops: tuple[np.ndarray, ...]
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the crops' per-pixel median is known, and its 3x3 maximum and minimum (what a
+    pixel may be and not have changed)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # pixels no crop has seen
+        ref = np.nanmedian(np.stack(crops), axis=0)
+    known = np.isfinite(ref)
+    k = np.ones((3, 3), np.uint8)
+    hi = cv2.dilate(np.where(known, ref, 0.0).astype(np.float32), k)
+    lo = cv2.erode(np.where(known, ref, 255.0).astype(np.float32), k)
+    return known, hi, lo
 
 
 def _head_relative_crop(grey_half: np.ndarray, anchor_px: np.ndarray,
@@ -614,14 +642,8 @@ def body_changes(frame_bgr: np.ndarray, anchor_px: np.ndarray, body_area: np.nda
     crop = _head_relative_crop(half, anchor_px, box)
     change = None
     if len(template.crops) >= min_crops:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)   # pixels no crop has seen
-            ref = np.nanmedian(np.stack(template.crops), axis=0)
-        known = np.isfinite(ref)
-        ref_f = np.where(known, ref, 0.0).astype(np.float32)
+        known, hi, lo = template.bounds or _template_bounds(template.crops)
         k = np.ones((3, 3), np.uint8)
-        hi = cv2.dilate(ref_f, k)
-        lo = cv2.erode(np.where(known, ref, 255.0).astype(np.float32), k)
         diff = np.maximum(crop - hi, lo - crop)
         moved = ((diff > threshold) & known & np.isfinite(crop)).astype(np.uint8)
         # A sleeve of the shirt's own pattern differs from it along the pattern's lines: close
@@ -640,10 +662,12 @@ def body_changes(frame_bgr: np.ndarray, anchor_px: np.ndarray, body_area: np.nda
                 change[vv[ok], uu[ok]] = True
         change &= body_area
     age = template.age + 1
-    crops = template.crops
+    crops, bounds = template.crops, template.bounds
     if age >= stride or not crops:
+        # The median changes only with the crops: it is worked out here, once per crop kept.
         crops, age = (*crops, crop)[-history:], 0
-    return change, BodyTemplate(box, crops, age)
+        bounds = _template_bounds(crops) if len(crops) >= min_crops else None
+    return change, BodyTemplate(box, crops, age, bounds)
 
 
 # ---------------------------------------------------------------------------- identification
@@ -711,8 +735,6 @@ def faces_agree(area_left_px: float, area_right_px: float, head_mm: np.ndarray,
 
 def point_on_ray_near(camera, uv_px: np.ndarray, near_mm: np.ndarray) -> np.ndarray:
     """(3,) the point of the viewing ray of pixel `uv_px` (distorted) closest to `near_mm`."""
-    from armcap_cli import geometry
-
     xy = geometry.undistort_pixels(np.asarray(uv_px, np.float64)[None], camera.K, camera.dist)[0]
     d = camera.R_cam_from_world.T @ np.array([xy[0], xy[1], 1.0])
     o = camera.centre_world_mm
@@ -1006,22 +1028,24 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     hand_idx = (di, dj)
 
     views, head_px, hand_px = [], [], []
+    rel = seg.skin.min_relative_intensity
+    # Each chosen blob's pixels, gathered once: (head, hand) per view, None where not chosen.
+    parts = [tuple(measure_part(blobs[c], idx[c], min_relative_intensity=rel)
+                   if idx[c] >= 0 else None for idx in (head_idx, hand_idx)) for c in range(2)]
     for c in range(2):
-        rel = seg.skin.min_relative_intensity
-        h_uv, h_area = (refine_centroid(blobs[c], head_idx[c], min_relative_intensity=rel)
-                        if head_idx[c] >= 0 else (np.full(2, np.nan), np.nan))
-        d_uv, d_area = (refine_centroid(blobs[c], hand_idx[c], min_relative_intensity=rel)
-                        if hand_idx[c] >= 0 else (np.full(2, np.nan), np.nan))
-        if hand_idx[c] >= 0 and seg.hand_centre == "outline":
-            fit = hand_outline_centre(*blob_pixels(blobs[c], hand_idx[c],
-                                                   min_relative_intensity=rel), fg[c])
+        head_part, hand_part = parts[c]
+        h_uv, h_area = (head_part.uv_px, head_part.area_px) if head_part else \
+            (np.full(2, np.nan), np.nan)
+        d_uv, d_area = (hand_part.uv_px, hand_part.area_px) if hand_part else \
+            (np.full(2, np.nan), np.nan)
+        if hand_part and seg.hand_centre == "outline":
+            fit = hand_outline_centre(hand_part.xs, hand_part.ys, fg[c])
             d_uv = d_uv if fit is None else fit
         views.append(ViewResult(h_uv, h_area, d_uv, d_area, head_idx[c], hand_idx[c]))
     for k, idx in ((0, head_idx), (1, hand_idx)):
         if min(idx) < 0:
             continue
-        rel = seg.skin.min_relative_intensity
-        ext = [blob_extent(blobs[c], idx[c], min_relative_intensity=rel) for c in range(2)]
+        ext = [parts[c][k].extent_px for c in range(2)]
         uv = [views[c].head_px if k == 0 else views[c].hand_px for c in range(2)]
         for c in range(2):
             fixed = complete_cut_centre(uv[c], ext[c], uv[1 - c], ext[1 - c], size)
