@@ -300,6 +300,17 @@ def hand_outline_centre(xs: np.ndarray, ys: np.ndarray, foreground: np.ndarray, 
     return np.array([cx, cy])
 
 
+def blob_cells(blobs: SkinBlobs, *, grow: int = 0) -> np.ndarray:
+    """(H, W) bool: the full-resolution area of every blob's coarse cells, grown by `grow`
+    cells."""
+    cells = (blobs.labels > 0).astype(np.uint8)
+    if grow > 0:
+        cells = cv2.dilate(cells, np.ones((2 * grow + 1, 2 * grow + 1), np.uint8))
+    f = blobs.downsample
+    h, w = blobs.mask.shape
+    return np.repeat(np.repeat(cells.astype(bool), f, axis=0), f, axis=1)[:h, :w]
+
+
 def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Full-resolution skin pixels (xs, ys) (N,) int64 of blob `index` in its window.
@@ -710,6 +721,7 @@ class SegmentState:
     agreed_head_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     agreed_frame: int = -1
     disagreed: int = 0   # frames in a row with a face in both views that did not agree
+    headless: int = 0    # frames in a row without a head pair (see `_BOX_RESET_MISSES`)
 
 
 # The face-area history: its length, how much of it is needed, and how old (frames) the last
@@ -804,6 +816,14 @@ def _torso_support(head_mm: np.ndarray, subject: Subject, rig: StereoRig,
         return hits.sum(axis=1) / seen.sum(axis=1)
 
 
+# How far (mm) from the last agreed head a head pair may be for the cost of one search window,
+# and how far it may be at all (a head moves little within `_AGREED_MAX_AGE` frames).
+_HEAD_PRIOR_MM = 100.0
+_HEAD_GATE_MM = 250.0
+# ... once the two views have agreed on the head in this many frames.
+_PRIOR_MIN_AGREED = 10
+
+
 def _window_cost(uv: np.ndarray, window: tuple[np.ndarray | None, float]) -> np.ndarray:
     centre, half = window
     if centre is None:
@@ -812,8 +832,42 @@ def _window_cost(uv: np.ndarray, window: tuple[np.ndarray | None, float]) -> np.
 
 
 def _choose_head(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
-                 fg: tuple[np.ndarray, np.ndarray], seg: SegmentSettings, subject: Subject
-                 ) -> tuple[int, int, np.ndarray]:
+                 fg: tuple[np.ndarray, np.ndarray], seg: SegmentSettings, subject: Subject,
+                 prior_mm: np.ndarray | None = None) -> tuple[int, int, np.ndarray]:
+    """(left blob, right blob, 3-D point) of the head, (-1, -1, NaN) if none.
+
+    `prior_mm` is where the head was last seen for sure (an agreed head, recent): a person's
+    head moves little, a hand raised above it moves a lot, so each pair pays its distance from
+    there in units of `_HEAD_PRIOR_MM` on top of the search windows' cost, and no pair farther
+    than `_HEAD_GATE_MM` is a head. Without a pair, a face in one view whose ray passes within
+    `_HEAD_PRIOR_MM` of the prior is the head, at the point of that ray nearest the prior
+    (`_one_view_head`): the other view's face is hidden by the hand, or merged with it.
+    """
+    has_prior = prior_mm is not None and np.all(np.isfinite(prior_mm))
+    found = _head_pair(blobs, windows, rig, fg, seg, subject, prior_mm if has_prior else None)
+    if found[0] < 0 and has_prior:
+        return _one_view_head(blobs, rig, seg, prior_mm)
+    return found
+
+
+def _one_view_head(blobs: tuple[SkinBlobs, SkinBlobs], rig: StereoRig, seg: SegmentSettings,
+                   prior_mm: np.ndarray) -> tuple[int, int, np.ndarray]:
+    """(left blob or -1, right blob or -1, 3-D point) of a head seen in one view only, near
+    `prior_mm`; (-1, -1, NaN) if no face-shaped blob's ray passes within `_HEAD_PRIOR_MM`."""
+    best = (np.inf, -1, -1, np.full(3, np.nan))
+    for c, (cam, b) in enumerate(zip(CAMERAS, blobs, strict=True)):
+        camera = rig.camera(cam)
+        for k in np.flatnonzero(shape_fits(b, seg.head)):
+            X = point_on_ray_near(camera, b.centroids_px[k], prior_mm)
+            d = float(np.linalg.norm(X - prior_mm))
+            if d <= _HEAD_PRIOR_MM and d < best[0]:
+                best = (d, int(k) if c == 0 else -1, int(k) if c == 1 else -1, X)
+    return best[1], best[2], best[3]
+
+
+def _head_pair(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
+               fg: tuple[np.ndarray, np.ndarray], seg: SegmentSettings, subject: Subject,
+               prior_mm: np.ndarray | None) -> tuple[int, int, np.ndarray]:
     cands = [np.flatnonzero(shape_fits(b, seg.head) & in_window(b, *win))
              for b, win in zip(blobs, windows, strict=True)]
     if not all(len(c) for c in cands):
@@ -824,6 +878,9 @@ def _choose_head(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
     support = _torso_support(tri.points_mm, subject, rig, fg)
     ok = (tri.reproj_px <= seg.pair_max_reproj_px) & (tri.points_mm[:, 2] > 0) \
         & (support >= seg.min_torso_support)
+    if prior_mm is not None:
+        away = np.linalg.norm(tri.points_mm - prior_mm, axis=-1)
+        ok &= away <= _HEAD_GATE_MM
     if not ok.any():
         return -1, -1, np.full(3, np.nan)
     tracked = windows[0][0] is not None or windows[1][0] is not None
@@ -834,6 +891,8 @@ def _choose_head(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
         area = blobs[0].areas_px[i] + blobs[1].areas_px[j]
         h = blobs[0].mask.shape[0]
         cost = -area / area.max() * (1.5 - (uv_l[:, 1] + uv_r[:, 1]) / (2 * h)) - support
+    if prior_mm is not None:
+        cost = cost + away / _HEAD_PRIOR_MM
     cost = np.where(ok, cost, np.inf)
     k = int(np.argmin(cost))
     return int(i[k]), int(j[k]), tri.points_mm[k]
@@ -908,8 +967,13 @@ _TEMPLATE_MIN_CROPS = 5
 
 # Weight of the newest face in the learnt skin box (the rest is the box learnt so far).
 _FACE_BOX_WEIGHT = 0.3
-# An edge of the skin box moves out only where it cuts off more than this share of the face.
+# An edge of the skin box moves out only where it cuts off more than this share of the face,
+# and only where it takes in less than this share of the subject's clothes.
 _FACE_CUT_FRACTION = 0.1
+_CLOTHES_MAX_FRACTION = 0.02
+# A learnt box goes back to the default after this many frames in a row without a head pair: a
+# box that let something else join the face (clothes, a panel) must not keep it lost for good.
+_BOX_RESET_MISSES = 15
 
 
 def box_settings(skin: SkinSettings, box: np.ndarray | None) -> SkinSettings:
@@ -920,8 +984,22 @@ def box_settings(skin: SkinSettings, box: np.ndarray | None) -> SkinSettings:
     return replace(skin, r_min=r0, r_max=r1, g_min=g0, g_max=g1)
 
 
+def torso_area_mask(head_mm: np.ndarray, subject: Subject, camera,
+                    image_size_px: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool: the projected torso of the body model alone (no head, no neck)."""
+    w, h = image_size_px
+    out = np.zeros((h, w), np.uint8)
+    uv = camera.project(body_outline_points(head_mm, subject)[0])
+    uv = uv[np.all(np.isfinite(uv), axis=-1)]
+    if len(uv) >= 3:
+        hull = cv2.convexHull(np.round(np.clip(uv, -4 * w, 4 * w)).astype(np.int32))
+        cv2.fillConvexPoly(out, hull, 1)
+    return out.astype(bool)
+
+
 def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarray,
-                  changed: np.ndarray, skin: SkinSettings) -> np.ndarray | None:
+                  changed: np.ndarray, skin: SkinSettings, clothes: np.ndarray | None = None
+                  ) -> np.ndarray | None:
     """(4,) r_min, r_max, g_min, g_max fitted to the subject's own face, or None.
 
     The face is the head blob's box; its pixels are those that changed from the background,
@@ -933,6 +1011,12 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
     or dark skin near an edge of the default box is then all skin; elsewhere the box stays the
     default (narrowing it to the face cost the head's centre its shaded rim, and widening an edge
     for a face's few outliers let neighbouring skin-coloured pixels join the face).
+
+    `clothes` (H, W) bool marks pixels of the subject's clothes (the torso below the face: its
+    collar is in the face's box too). An edge never moves out where that would make more than
+    `_CLOTHES_MAX_FRACTION` of them skin: a maroon shirt lies just beyond g_min, and the shaded
+    chin or the collar in the face's box would otherwise take the box out to it, the shirt would
+    join the face, and the head would be lost.
     """
     x0, y0, x1, y1 = (int(v) for v in bbox_px)
     if x1 <= x0 or y1 <= y0:
@@ -950,14 +1034,41 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
         return None
     rs, gs = r[sel], g[sel]
     m, cut = skin.adapt_margin, _FACE_CUT_FRACTION
-    out = np.array([skin.r_min, skin.r_max, skin.g_min, skin.g_max], np.float64)
+    default = np.array([skin.r_min, skin.r_max, skin.g_min, skin.g_max], np.float64)
+    out = default.copy()
     for k, (v, lo) in enumerate(((rs, True), (rs, False), (gs, True), (gs, False))):
         edge = out[k]
         if lo and np.mean(v < edge) > cut:
             out[k] = max(float(np.percentile(v, 5.0)) - m, lim[k])
         elif not lo and np.mean(v > edge) > cut:
             out[k] = min(float(np.percentile(v, 95.0)) + m, lim[k])
+    if clothes is not None and np.any(out != default):
+        cloth = _clothes_colours(frame_bgr, gain_bgr, clothes, skin.min_intensity)
+        if cloth is not None:
+            for k in np.flatnonzero(out != default):
+                trial = default.copy()
+                trial[k] = out[k]
+                if _in_box(*cloth, trial).mean() > _CLOTHES_MAX_FRACTION:
+                    out[k] = default[k]
     return out
+
+
+def _in_box(r: np.ndarray, g: np.ndarray, box: np.ndarray) -> np.ndarray:
+    return (r >= box[0]) & (r <= box[1]) & (g >= box[2]) & (g <= box[3])
+
+
+def _clothes_colours(frame_bgr: np.ndarray, gain_bgr: np.ndarray, clothes: np.ndarray,
+                     min_intensity: float, *, min_pixels: int = 200
+                     ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Balanced chromaticities (r, g) of the bright enough `clothes` pixels (every other row and
+    column: the shirt's colours, not its every pixel), or None for too few."""
+    ys, xs = np.nonzero(clothes[::2, ::2])
+    if ys.size < min_pixels:
+        return None
+    px = frame_bgr[2 * ys, 2 * xs].astype(np.float32) * np.asarray(gain_bgr, np.float32)
+    r, g, c = chromaticity(px[None])
+    keep = c[0] >= min_intensity
+    return (r[0][keep], g[0][keep]) if keep.sum() >= min_pixels else None
 
 
 def subject_skin(frame_skin: np.ndarray, background: Background, changed: np.ndarray
@@ -1020,7 +1131,12 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     head_win = tuple(search_window(t, frame, size, **kw) for t in state.head)
     hand_win = tuple(search_window(t, frame, size, **kw) for t in state.hand)
 
-    hi, hj, head_mm = _choose_head(blobs, head_win, rig, fg, seg, subject)
+    recent = state.agreed_frame >= 0 and frame - state.agreed_frame <= _AGREED_MAX_AGE
+    # The last agreed head is a prior once it has been agreed on for a while: a session that
+    # starts with the hand at the face may agree on the hand for a few frames.
+    settled = recent and min(len(h) for h in state.head_areas) >= _PRIOR_MIN_AGREED
+    hi, hj, head_mm = _choose_head(blobs, head_win, rig, fg, seg, subject,
+                                   state.agreed_head_mm if settled else None)
     head_idx = (hi, hj)
     ref_head = head_mm if np.all(np.isfinite(head_mm)) else state.head_mm
     shoulder = body.shoulder_from_head(ref_head, subject)
@@ -1051,10 +1167,14 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             fixed = complete_cut_centre(uv[c], ext[c], uv[1 - c], ext[1 - c], size)
             views[c] = replace(views[c], **{("head_px", "hand_px")[k]: fixed})
     measured = list(views)   # what the blob predictors follow: the images, not a fix
+    if min(head_idx) < 0 <= max(head_idx):
+        # A head seen in one view (`_one_view_head`): the other view's centre is its projection.
+        hidden = head_idx.index(-1)
+        uv = rig.camera(CAMERAS[hidden]).project(head_mm[None])[0]
+        views[hidden] = replace(views[hidden], head_px=uv)
     agreed = None
     if seg.head_view_check and min(head_idx) >= 0:
         areas = (views[0].head_area_px, views[1].head_area_px)
-        recent = state.agreed_frame >= 0 and frame - state.agreed_frame <= _AGREED_MAX_AGE
         ref = state.agreed_head_mm if recent else head_mm
         # Agreeing (and so becoming the reference) takes both faces within half the tolerance
         # of their usual areas: an arm sliding over a face takes its area down step by step.
@@ -1086,12 +1206,18 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     new_hand = tuple(t.observed(frame, v.hand_px) if v.hand_blob >= 0 else t.missed(
         forget_after=forget) for t, v in zip(state.hand, views, strict=True))
     boxes = list(state.skin_boxes)
+    headless = 0 if min(head_idx) >= 0 else state.headless + 1
+    if headless >= _BOX_RESET_MISSES:
+        boxes = [None, None]
     if seg.skin.adapt_to_face and min(head_idx) >= 0 and np.all(np.isfinite(head_mm)):
         # A head both views agree on, on a torso: its colours are the subject's skin.
         for c in range(2):
+            changed = diffs[c] > seg.skin_change_threshold
+            # Clothes: the torso, less any skin blob (the hand in front of it) and its border.
+            clothes = torso_area_mask(head_mm, subject, rig.camera(CAMERAS[c]), size) & changed \
+                & ~blob_cells(blobs[c], grow=1)
             fit = face_skin_box(frames_bgr[c], backgrounds[c].gain_bgr,
-                                blobs[c].bboxes_px[head_idx[c]],
-                                diffs[c] > seg.skin_change_threshold, seg.skin)
+                                blobs[c].bboxes_px[head_idx[c]], changed, seg.skin, clothes)
             if fit is not None:
                 boxes[c] = fit if boxes[c] is None else \
                     (1.0 - _FACE_BOX_WEIGHT) * boxes[c] + _FACE_BOX_WEIGHT * fit
@@ -1133,7 +1259,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                              head_mm if np.all(np.isfinite(head_mm)) else state.head_mm,
                              (boxes[0], boxes[1]), (templates[0], templates[1]),
                              (head_areas[0], head_areas[1]), agreed_mm, agreed_frame,
-                             disagreed)
+                             disagreed, headless)
     windows = tuple((head_win[c], hand_win[c]) for c in range(2))
     result = FrameSegmentation((views[0], views[1]), head_mm, hand_mm, (sils[0], sils[1]),
                                tuple(rois), (blobs[0], blobs[1]), windows)

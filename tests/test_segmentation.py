@@ -85,6 +85,99 @@ def test_a_pale_face_at_the_box_edge_is_learnt_as_skin_and_the_wall_stays_out(se
     assert segmentation.box_settings(skin, None) is skin
 
 
+def _bgr_of(r: float, g: np.ndarray, c: float = 300.0) -> np.ndarray:
+    """(..., 3) BGR pixels of chromaticity (r, g) and intensity c."""
+    g = np.asarray(g, float)
+    return np.stack([c * (1.0 - r - g), c * g, np.full(g.shape, c * r)], axis=-1)
+
+
+def test_the_box_never_widens_onto_the_subjects_clothes(settings) -> None:
+    # A face whose shaded part lies below g_min (0.25) asks the box to widen there. A maroon shirt
+    # at g 0.24 lies in that widening: with the shirt marked as clothes the edge stays, and the
+    # shirt stays out of the skin mask; a grey shirt does not stop the widening.
+    skin = settings.segment.skin
+    rng = np.random.default_rng(8)
+    bg = _image(90, 80)
+    frame = bg.copy()
+    frame[10:40, 25:55] = np.round(_bgr_of(0.45, rng.uniform(0.235, 0.30, (30, 30))))
+    changed = np.zeros(frame.shape[:2], bool)
+    changed[10:90] = True
+    clothes = np.zeros_like(changed)
+    clothes[45:90] = True
+    bbox = np.array([20, 5, 60, 44])
+    for shirt, blocks in ((_bgr_of(0.45, np.full((45, 80), 0.24)), True),
+                          (np.full((45, 80, 3), (90.0, 90.0, 90.0)), False)):
+        frame[45:90] = np.round(shirt)
+        free = segmentation.face_skin_box(frame, np.ones(3), bbox, changed, skin)
+        guarded = segmentation.face_skin_box(frame, np.ones(3), bbox, changed, skin, clothes)
+        assert free is not None and free[2] < 0.24   # the face alone would take the shirt in
+        assert guarded is not None
+        if blocks:
+            assert guarded[2] == skin.g_min
+            learnt = segmentation.skin_mask(frame, segmentation.box_settings(skin, guarded))
+            assert not learnt[45:].any()
+            assert segmentation.skin_mask(frame, segmentation.box_settings(skin, free))[45:].all()
+        else:
+            assert guarded[2] == pytest.approx(free[2])
+
+
+def test_a_learnt_box_is_forgotten_after_frames_without_a_head(settings, rig) -> None:
+    # A learnt box that let the shirt join the face loses the head; after
+    # `_BOX_RESET_MISSES` frames in a row without one, the default box is back.
+    bg = _image(480, 640)
+    backgrounds = segmentation.prepare_backgrounds((bg, bg), settings.segment)
+    box = np.array([0.40, 0.60, 0.22, 0.36])
+    state = segmentation.SegmentState(skin_boxes=(box, box))
+    for k in range(segmentation._BOX_RESET_MISSES):
+        assert state.skin_boxes[0] is not None
+        _, state = segmentation.segment_frame(k, (bg, bg), backgrounds, rig, state,
+                                              settings=settings.segment,
+                                              subject=settings.subject)
+        assert state.headless == k + 1
+    assert state.skin_boxes == (None, None)
+
+
+def _disc_blobs(rig, points_mm: dict[str, list[np.ndarray]], radius_px: int = 16):
+    """Per camera, SkinBlobs of skin discs drawn at the projections of the given points."""
+    import cv2
+
+    out = []
+    for cam in segmentation.CAMERAS:
+        mask = np.zeros((480, 640), np.uint8)
+        for X in points_mm[cam]:
+            u, v = rig.camera(cam).project(np.asarray(X, float)[None])[0]
+            cv2.circle(mask, (int(round(u)), int(round(v))), radius_px, 1, -1)
+        out.append(segmentation.find_blobs(mask.astype(bool), downsample=4))
+    return tuple(out)
+
+
+def test_a_hand_raised_above_a_hidden_face_is_not_taken_for_the_head(settings, rig) -> None:
+    # The face is hidden by the arm in the right view; the hand, raised 300 mm above it, is seen
+    # in both. Without a prior the hand pair is the only head pair. With the last agreed head as
+    # prior, the hand is too far from it to be a head, and the left view's face, on its own,
+    # gives the head: on its ray, nearest the prior.
+    seg, subject = settings.segment, settings.subject
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [60.0, -300.0, -80.0]
+    blobs = _disc_blobs(rig, {"left": [head, hand], "right": [hand]})
+    fg = (np.ones((480, 640), bool), np.ones((480, 640), bool))
+    windows = ((None, np.inf), (None, np.inf))
+    i, j, X = segmentation._choose_head(blobs, windows, rig, fg, seg, subject)
+    assert i >= 0 and j >= 0 and np.linalg.norm(X - hand) < 30.0
+    prior = head + [15.0, 10.0, 40.0]   # the head moved a little since
+    i, j, X = segmentation._choose_head(blobs, windows, rig, fg, seg, subject, prior)
+    face = int(np.argmin(np.linalg.norm(blobs[0].centroids_px
+                                        - rig.camera("left").project(head[None])[0], axis=1)))
+    assert (i, j) == (face, -1)
+    ray = X - rig.camera("left").centre_world_mm
+    to_head = head - rig.camera("left").centre_world_mm
+    assert np.linalg.norm(np.cross(ray, to_head)) / np.linalg.norm(ray) < 5.0  # on the ray
+    assert np.linalg.norm(X - prior) < 45.0
+    # Nothing near the prior in either view: no head at all, rather than the hand.
+    blobs = _disc_blobs(rig, {"left": [hand], "right": [hand]})
+    assert segmentation._choose_head(blobs, windows, rig, fg, seg, subject, prior)[:2] == (-1, -1)
+
+
 def test_blobs_measure_area_centroid_and_shape_at_full_resolution() -> None:
     mask = np.zeros((96, 128), bool)
     mask[10:30, 20:60] = True        # 20 x 40 rectangle
