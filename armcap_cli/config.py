@@ -115,6 +115,7 @@ class SegmentSettings:
     body_template: bool = _spec("true or false")
     body_change_threshold: float = _positive("difference in grey levels")
     head_view_check: bool = _spec("true or false")
+    hand_on_face: bool = _spec("true or false")
     head_area_tolerance: float = _spec("a fraction in (0, 1]", 0.0, 1.0, lo_open=True)
     search_margin_px: float = _positive("length in px")
     search_growth: float = _spec("a factor >= 1", 1.0, None)

@@ -641,18 +641,39 @@ def body_changes(frame_bgr: np.ndarray, anchor_px: np.ndarray, body_area: np.nda
     ys, xs = np.nonzero(body_area)
     if ys.size == 0:
         return None, template
-    grey = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY)
-    half = cv2.resize(grey, (grey.shape[1] // 2, grey.shape[0] // 2),
-                      interpolation=cv2.INTER_AREA).astype(np.float32)
     box = template.box_px
     if box is None:
         ax, ay = float(anchor_px[0]), float(anchor_px[1])
         box = (int(xs.min() - ax) - 4, int(ys.min() - ay) - 4,
                int(xs.max() - ax) + 6, int(ys.max() - ay) + 6)
         box = tuple(2 * (v // 2) for v in box)
-    crop = _head_relative_crop(half, anchor_px, box)
+    crop = _head_relative_crop(_grey_half(frame_bgr), anchor_px, box)
+    change = template_changes(crop, anchor_px, body_area, replace(template, box_px=box),
+                              threshold=threshold, min_crops=min_crops)
+    age = template.age + 1
+    crops, bounds = template.crops, template.bounds
+    if age >= stride or not crops:
+        # The median changes only with the crops: it is worked out here, once per crop kept.
+        crops, age = (*crops, crop)[-history:], 0
+        bounds = _template_bounds(crops) if len(crops) >= min_crops else None
+    return change, BodyTemplate(box, crops, age, bounds)
+
+
+def _grey_half(frame_bgr: np.ndarray) -> np.ndarray:
+    grey = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY)
+    return cv2.resize(grey, (grey.shape[1] // 2, grey.shape[0] // 2),
+                      interpolation=cv2.INTER_AREA).astype(np.float32)
+
+
+def template_changes(crop: np.ndarray, anchor_px: np.ndarray, area: np.ndarray,
+                     template: BodyTemplate, *, threshold: float, min_crops: int
+                     ) -> np.ndarray | None:
+    """(H, W) bool: where the head-relative `crop` (`_head_relative_crop` of the template's box
+    at `anchor_px`) differs from the template (see `body_changes`), within `area`; None until
+    the template holds `min_crops` crops. The template is not changed."""
     change = None
-    if len(template.crops) >= min_crops:
+    if len(template.crops) >= min_crops and template.box_px is not None:
+        box = template.box_px
         known, hi, lo = template.bounds or _template_bounds(template.crops)
         k = np.ones((3, 3), np.uint8)
         diff = np.maximum(crop - hi, lo - crop)
@@ -662,7 +683,7 @@ def body_changes(frame_bgr: np.ndarray, anchor_px: np.ndarray, body_area: np.nda
         moved = cv2.morphologyEx(moved, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
         moved = cv2.morphologyEx(moved, cv2.MORPH_OPEN, k)
         # Back to full resolution, in image coordinates.
-        change = np.zeros(body_area.shape, bool)
+        change = np.zeros(area.shape, bool)
         ax, ay = int(round(anchor_px[0] / 2.0)), int(round(anchor_px[1] / 2.0))
         cy, cx = np.nonzero(moved)
         u, v = 2 * (cx + ax + box[0] // 2), 2 * (cy + ay + box[1] // 2)
@@ -671,14 +692,8 @@ def body_changes(frame_bgr: np.ndarray, anchor_px: np.ndarray, body_area: np.nda
                 uu, vv = u + du, v + dv
                 ok = (uu >= 0) & (uu < change.shape[1]) & (vv >= 0) & (vv < change.shape[0])
                 change[vv[ok], uu[ok]] = True
-        change &= body_area
-    age = template.age + 1
-    crops, bounds = template.crops, template.bounds
-    if age >= stride or not crops:
-        # The median changes only with the crops: it is worked out here, once per crop kept.
-        crops, age = (*crops, crop)[-history:], 0
-        bounds = _template_bounds(crops) if len(crops) >= min_crops else None
-    return change, BodyTemplate(box, crops, age, bounds)
+        change &= area
+    return change
 
 
 # ---------------------------------------------------------------------------- identification
@@ -722,6 +737,8 @@ class SegmentState:
     agreed_frame: int = -1
     disagreed: int = 0   # frames in a row with a face in both views that did not agree
     headless: int = 0    # frames in a row without a head pair (see `_BOX_RESET_MISSES`)
+    # Per camera the hand's area (px) in the last frames it was a blob of its own.
+    hand_areas: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
 
 
 # The face-area history: its length, how much of it is needed, and how old (frames) the last
@@ -984,16 +1001,21 @@ def box_settings(skin: SkinSettings, box: np.ndarray | None) -> SkinSettings:
     return replace(skin, r_min=r0, r_max=r1, g_min=g0, g_max=g1)
 
 
-def torso_area_mask(head_mm: np.ndarray, subject: Subject, camera,
-                    image_size_px: tuple[int, int]) -> np.ndarray:
-    """(H, W) bool: the projected torso of the body model alone (no head, no neck)."""
+def body_part_mask(head_mm: np.ndarray, subject: Subject, camera,
+                   image_size_px: tuple[int, int], part: str, *, margin_px: float = 0.0
+                   ) -> np.ndarray:
+    """(H, W) bool: one projected part of the body model, "torso" or "head", grown by
+    `margin_px`."""
     w, h = image_size_px
     out = np.zeros((h, w), np.uint8)
-    uv = camera.project(body_outline_points(head_mm, subject)[0])
+    uv = camera.project(body_outline_points(head_mm, subject)[("torso", "head").index(part)])
     uv = uv[np.all(np.isfinite(uv), axis=-1)]
     if len(uv) >= 3:
         hull = cv2.convexHull(np.round(np.clip(uv, -4 * w, 4 * w)).astype(np.int32))
         cv2.fillConvexPoly(out, hull, 1)
+    if margin_px > 0:
+        k = 2 * int(round(margin_px)) + 1
+        out = cv2.dilate(out, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
     return out.astype(bool)
 
 
@@ -1071,6 +1093,54 @@ def _clothes_colours(frame_bgr: np.ndarray, gain_bgr: np.ndarray, clothes: np.nd
     return (r[0][keep], g[0][keep]) if keep.sum() >= min_pixels else None
 
 
+# The face's area (the projected head) is grown by this many px when it is taken out.
+_FACE_MARGIN_PX = 6
+
+
+# A hand found off the face must have an area within this factor of its recent median.
+_HAND_AREA_FACTOR = 1.5
+
+
+def _usual_area(area_px: float, history: tuple[float, ...]) -> bool:
+    """Is `area_px` within `_HAND_AREA_FACTOR` of the median of `history` (of at least
+    `_AREA_MIN_HISTORY` areas)?"""
+    if len(history) < _AREA_MIN_HISTORY:
+        return False
+    return abs(np.log(area_px / float(np.median(history)))) <= np.log(_HAND_AREA_FACTOR)
+
+
+def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.ndarray, ...],
+                       head_mm: np.ndarray, templates: tuple[BodyTemplate, BodyTemplate],
+                       rig: StereoRig, seg: SegmentSettings, subject: Subject
+                       ) -> tuple[SkinBlobs, SkinBlobs] | None:
+    """Each view's skin blobs with the face taken out; None until both body templates are known.
+
+    A hand in front of the face, or touching it, is one skin blob with it. The face is the
+    skin of the projected head (grown by `_FACE_MARGIN_PX`) that looks as the body template has
+    it; a hand over it has changed it (`template_changes`). What is left of the skin mask is
+    labelled again: the hand, and whatever skin is not the face.
+    """
+    out = []
+    size = rig.image_size_px
+    for c, cam in enumerate(CAMERAS):
+        template = templates[c]
+        if template.box_px is None or len(template.crops) < _TEMPLATE_MIN_CROPS:
+            return None
+        camera = rig.camera(cam)
+        anchor = camera.project(np.asarray(head_mm, float)[None])[0]
+        face = body_part_mask(head_mm, subject, camera, size, "head", margin_px=_FACE_MARGIN_PX)
+        crop = _head_relative_crop(_grey_half(frames_bgr[c]), anchor, template.box_px)
+        change = template_changes(crop, anchor, face, template,
+                                  threshold=seg.body_change_threshold,
+                                  min_crops=_TEMPLATE_MIN_CROPS)
+        if change is None:
+            return None
+        out.append(find_blobs(blobs[c].mask & ~(face & ~change), downsample=seg.downsample,
+                              min_cell_fill=seg.min_cell_fill, open_cells=seg.open_cells,
+                              intensity=blobs[c].intensity))
+    return out[0], out[1]
+
+
 def subject_skin(frame_skin: np.ndarray, background: Background, changed: np.ndarray
                  ) -> np.ndarray:
     """Skin of the subject: skin pixels of the frame, less those that were skin-coloured in the
@@ -1141,13 +1211,26 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     ref_head = head_mm if np.all(np.isfinite(head_mm)) else state.head_mm
     shoulder = body.shoulder_from_head(ref_head, subject)
     di, dj = _choose_hand(blobs, hand_win, head_idx, rig, shoulder, seg, subject)
+    hand_blobs = blobs
+    if min(di, dj) < 0 and seg.hand_on_face and seg.body_template \
+            and np.all(np.isfinite(head_mm)):
+        off_face = blobs_off_the_face(blobs, frames_bgr, state.agreed_head_mm if settled
+                                      else head_mm, state.body_templates, rig, seg, subject)
+        if off_face is not None:
+            si, sj = _choose_hand(off_face, hand_win, (-1, -1), rig, shoulder, seg, subject)
+            # Only a whole hand: a piece of it, or one with pieces of the face, is no hand.
+            if min(si, sj) >= 0 and all(
+                    _usual_area(float(b.areas_px[k]), h)
+                    for b, k, h in zip(off_face, (si, sj), state.hand_areas, strict=True)):
+                hand_blobs, di, dj = off_face, si, sj
     hand_idx = (di, dj)
 
     views, head_px, hand_px = [], [], []
     rel = seg.skin.min_relative_intensity
     # Each chosen blob's pixels, gathered once: (head, hand) per view, None where not chosen.
-    parts = [tuple(measure_part(blobs[c], idx[c], min_relative_intensity=rel)
-                   if idx[c] >= 0 else None for idx in (head_idx, hand_idx)) for c in range(2)]
+    parts = [tuple(measure_part(b[c], idx[c], min_relative_intensity=rel)
+                   if idx[c] >= 0 else None
+                   for b, idx in ((blobs, head_idx), (hand_blobs, hand_idx))) for c in range(2)]
     for c in range(2):
         head_part, hand_part = parts[c]
         h_uv, h_area = (head_part.uv_px, head_part.area_px) if head_part else \
@@ -1167,13 +1250,20 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             fixed = complete_cut_centre(uv[c], ext[c], uv[1 - c], ext[1 - c], size)
             views[c] = replace(views[c], **{("head_px", "hand_px")[k]: fixed})
     measured = list(views)   # what the blob predictors follow: the images, not a fix
-    if min(head_idx) < 0 <= max(head_idx):
+    face_held = hand_blobs is not blobs and settled
+    if face_held:
+        # The hand was one blob with the face: the blob's centre is not the face's. A head moves
+        # little; it is held where the two views last agreed on it.
+        head_mm = np.asarray(state.agreed_head_mm, float)
+        for c, cam in enumerate(CAMERAS):
+            views[c] = replace(views[c], head_px=rig.camera(cam).project(head_mm[None])[0])
+    elif min(head_idx) < 0 <= max(head_idx):
         # A head seen in one view (`_one_view_head`): the other view's centre is its projection.
         hidden = head_idx.index(-1)
         uv = rig.camera(CAMERAS[hidden]).project(head_mm[None])[0]
         views[hidden] = replace(views[hidden], head_px=uv)
     agreed = None
-    if seg.head_view_check and min(head_idx) >= 0:
+    if seg.head_view_check and min(head_idx) >= 0 and not face_held:
         areas = (views[0].head_area_px, views[1].head_area_px)
         ref = state.agreed_head_mm if recent else head_mm
         # Agreeing (and so becoming the reference) takes both faces within half the tolerance
@@ -1214,7 +1304,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         for c in range(2):
             changed = diffs[c] > seg.skin_change_threshold
             # Clothes: the torso, less any skin blob (the hand in front of it) and its border.
-            clothes = torso_area_mask(head_mm, subject, rig.camera(CAMERAS[c]), size) & changed \
+            clothes = body_part_mask(head_mm, subject, rig.camera(CAMERAS[c]), size, "torso") \
+                & changed \
                 & ~blob_cells(blobs[c], grow=1)
             fit = face_skin_box(frames_bgr[c], backgrounds[c].gain_bgr,
                                 blobs[c].bboxes_px[head_idx[c]], changed, seg.skin, clothes)
@@ -1246,6 +1337,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         rois.append(roi)
     head_areas, agreed_mm, agreed_frame = state.head_areas, state.agreed_head_mm, \
         state.agreed_frame
+    hand_areas = state.hand_areas
+    if hand_blobs is blobs and min(hand_idx) >= 0:
+        hand_areas = tuple((*h, float(v.hand_area_px))[-_AREA_HISTORY:]
+                           for h, v in zip(state.hand_areas, views, strict=True))
     disagreed = 0 if agreed is None else (0 if agreed else state.disagreed + 1)
     if agreed:
         head_areas = tuple((*h, float(v.head_area_px))[-_AREA_HISTORY:]
@@ -1259,7 +1354,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                              head_mm if np.all(np.isfinite(head_mm)) else state.head_mm,
                              (boxes[0], boxes[1]), (templates[0], templates[1]),
                              (head_areas[0], head_areas[1]), agreed_mm, agreed_frame,
-                             disagreed, headless)
+                             disagreed, headless, hand_areas)
     windows = tuple((head_win[c], hand_win[c]) for c in range(2))
     result = FrameSegmentation((views[0], views[1]), head_mm, hand_mm, (sils[0], sils[1]),
                                tuple(rois), (blobs[0], blobs[1]), windows)

@@ -62,6 +62,7 @@ segment:
   body_template: true            # learn how the head/torso area looks (median of recent frames, moving with the head); what differs from it is arm in front of the body
   body_change_threshold: 10      # grey levels a pixel must differ from every template pixel of its 3x3 neighbourhood (noise is ~3)
   head_view_check: true          # a face whose two views' areas disagree, one of them off its own recent median, takes its centre in that view from the other view's ray at the last agreed head
+  hand_on_face: true             # no hand pair? take the face out (the head's skin that looks as the body template has it) and look again: a hand in front of or touching the face
   head_area_tolerance: 0.2       # face areas (depth-corrected) agree within this fraction
   search_margin_px: 48           # search window half-size around the predicted centre, full-resolution px
   search_growth: 2.0             # the window grows by this factor after each miss, then falls back to the whole image

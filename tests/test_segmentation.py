@@ -178,6 +178,72 @@ def test_a_hand_raised_above_a_hidden_face_is_not_taken_for_the_head(settings, r
     assert segmentation._choose_head(blobs, windows, rig, fg, seg, subject, prior)[:2] == (-1, -1)
 
 
+def test_a_hand_in_front_of_the_face_is_found_once_the_face_is_taken_out(settings, rig) -> None:
+    # A face learnt by the body template; then a hand, a brighter skin, over its right side:
+    # one skin blob with the face. Taking out the head's skin that looks as the template has it
+    # leaves the hand: a blob at the hand, none at the face's centre.
+    import cv2
+
+    seg, subject = settings.segment, settings.subject
+    head = np.array([0.0, -150.0, 1800.0])
+    rng = np.random.default_rng(21)
+    bg = _image(480, 640)
+    faces, anchors = [], []
+    for cam in segmentation.CAMERAS:
+        camera = rig.camera(cam)
+        u, v = camera.project(head[None])[0]
+        img = bg.astype(np.float32)
+        face = np.zeros((480, 640), np.uint8)
+        cv2.ellipse(face, (int(u), int(v)), (26, 34), 0, 0, 360, 1, -1)
+        shade = 0.85 + 0.3 * (np.arange(640)[None, :] - (u - 26)) / 52.0   # lit from one side
+        img[face > 0] = (np.array(SKIN_BGR, np.float32) * shade[..., None]
+                         * np.ones((480, 1, 1)))[face > 0]
+        for dx in (-10, 10):   # the eyes
+            cv2.circle(img, (int(u) + dx, int(v) - 8), 3, (40, 50, 70), -1)
+        faces.append(img)
+        anchors.append(np.array([u, v]))
+    templates = [segmentation.BodyTemplate(), segmentation.BodyTemplate()]
+    for _ in range(15):
+        for c, cam in enumerate(segmentation.CAMERAS):
+            frame = np.clip(faces[c] + rng.normal(0, 2, faces[c].shape), 0, 255).astype(np.uint8)
+            area = segmentation.body_area_mask(head, subject, rig.camera(cam), (640, 480),
+                                               margin_px=4)
+            _, templates[c] = segmentation.body_changes(
+                frame, anchors[c], area, templates[c], threshold=seg.body_change_threshold,
+                history=15, stride=3, min_crops=5)
+    frames, hands = [], []
+    for c in range(2):
+        img = faces[c].copy()
+        hand = (int(anchors[c][0]) + 22, int(anchors[c][1]) + 6)
+        cv2.ellipse(img, hand, (17, 22), 20, 0, 360, tuple(1.3 * np.array(SKIN_BGR)), -1)
+        frames.append(np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8))
+        hands.append(np.array(hand, float))
+    blobs = tuple(segmentation.find_blobs(segmentation.skin_mask(f, seg.skin),
+                                          downsample=seg.downsample, open_cells=True)
+                  for f in frames)
+    assert [len(b) for b in blobs] == [1, 1]    # face and hand: one blob in each view
+    off = segmentation.blobs_off_the_face(blobs, tuple(frames), head, tuple(templates), rig,
+                                          seg, subject)
+    assert off is not None
+    for c in range(2):
+        near = np.linalg.norm(off[c].centroids_px - hands[c], axis=1)
+        k = int(np.argmin(near))
+        assert near[k] < 6.0 and off[c].areas_px[k] > 0.6 * np.pi * 17 * 22
+        assert off[c].labels[int(anchors[c][1]) // 8, int(anchors[c][0]) // 8] == 0
+    # Until the templates have learnt the face, nothing is taken out.
+    assert segmentation.blobs_off_the_face(blobs, tuple(frames), head,
+                                           (segmentation.BodyTemplate(),) * 2, rig, seg,
+                                           subject) is None
+
+
+def test_a_hand_off_the_face_must_have_its_usual_area() -> None:
+    history = (1400.0, 1380.0, 1450.0, 1420.0, 1390.0)
+    assert segmentation._usual_area(1200.0, history)
+    assert not segmentation._usual_area(600.0, history)     # a piece of the hand
+    assert not segmentation._usual_area(2800.0, history)    # the hand with pieces of the face
+    assert not segmentation._usual_area(1400.0, history[:3])  # too little history to tell
+
+
 def test_blobs_measure_area_centroid_and_shape_at_full_resolution() -> None:
     mask = np.zeros((96, 128), bool)
     mask[10:30, 20:60] = True        # 20 x 40 rectangle
