@@ -787,6 +787,16 @@ def one_view_face(areas_px: tuple[float, float], history: tuple[tuple[float, ...
     return None
 
 
+def faces_off_usual(areas_px: tuple[float, float], history: tuple[tuple[float, ...], ...],
+                    *, tolerance: float) -> bool:
+    """Is either view's face area off its own recent median by more than `tolerance` (a
+    fraction)? False while a history is shorter than `_AREA_MIN_HISTORY`."""
+    if any(len(h) < _AREA_MIN_HISTORY for h in history):
+        return False
+    return any(abs(np.log(a / float(np.median(h)))) > np.log1p(tolerance)
+               for a, h in zip(areas_px, history, strict=True))
+
+
 @dataclass(frozen=True)
 class FrameSegmentation:
     """The outcome of one stereo pair."""
@@ -1283,6 +1293,12 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             X = point_on_ray_near(rig.camera(CAMERAS[good]), views[good].head_px,
                                   state.agreed_head_mm)
             views[off] = replace(views[off], head_px=rig.camera(CAMERAS[off]).project(X[None])[0])
+        elif not agreed and settled and faces_off_usual(areas, state.head_areas, tolerance=tol):
+            # Both faces, or one with nothing to borrow from, off their usual areas: merged
+            # with the hand or hidden by the arm. Neither centre is the face's: hold the head.
+            for c, cam in enumerate(CAMERAS):
+                views[c] = replace(views[c], head_px=rig.camera(cam).project(
+                    np.asarray(state.agreed_head_mm, float)[None])[0])
     for v in views:
         head_px.append(v.head_px)
         hand_px.append(v.hand_px)

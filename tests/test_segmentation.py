@@ -244,6 +244,15 @@ def test_a_hand_off_the_face_must_have_its_usual_area() -> None:
     assert not segmentation._usual_area(1400.0, history[:3])  # too little history to tell
 
 
+def test_a_face_off_its_usual_area_in_either_view_is_noticed() -> None:
+    usual = ((3600.0,) * 6, (3500.0,) * 6)
+    assert not segmentation.faces_off_usual((3500.0, 3600.0), usual, tolerance=0.2)
+    assert segmentation.faces_off_usual((3600.0, 2700.0), usual, tolerance=0.2)   # hidden
+    assert segmentation.faces_off_usual((5000.0, 3500.0), usual, tolerance=0.2)   # + the hand
+    assert not segmentation.faces_off_usual((5000.0, 3500.0), ((3600.0,) * 3, usual[1]),
+                                            tolerance=0.2)   # too little history to tell
+
+
 def test_blobs_measure_area_centroid_and_shape_at_full_resolution() -> None:
     mask = np.zeros((96, 128), bool)
     mask[10:30, 20:60] = True        # 20 x 40 rectangle
