@@ -189,8 +189,9 @@ def track(g: Globals, sessions: tuple[Path, ...], out: Path | None, force: bool,
 @click.argument("ground_truth", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 @click.option("--visibility", "visibility", type=click.Path(dir_okay=False, path_type=Path),
-              help="For a points3d.csv: the truth's visibility.csv (default: truth/visibility.csv "
-                   "beside GROUND_TRUTH; without one every frame counts as visible).")
+              help="The truth's visibility.csv (default: truth/visibility.csv beside "
+                   "GROUND_TRUTH). A points3d.csv is scored where each part is visible in both "
+                   "views; a trajectory also gets its ok rate where head and hand both are.")
 @_reports_errors
 def evaluate(trajectory: Path, ground_truth: Path, as_json: bool, visibility: Path | None
              ) -> None:

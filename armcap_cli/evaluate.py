@@ -43,8 +43,16 @@ def _defined_phi(gt_angles: np.ndarray) -> np.ndarray:
     return ok
 
 
-def evaluate(estimate: Trajectory, truth: Trajectory) -> dict[str, Any]:
-    """Per-joint 3-D error (mm), ok rate, median angle errors (deg), and the alpha = 0 baseline."""
+def evaluate(estimate: Trajectory, truth: Trajectory, measurable: np.ndarray | None = None
+             ) -> dict[str, Any]:
+    """Per-joint 3-D error (mm), ok rate, median angle errors (deg), and the alpha = 0 baseline.
+
+    `measurable` (F,) bool per row of `estimate` marks the frames where head and hand are visible
+    in both views (`visible_in_both`): the report then also has `measurable` (their count) and
+    `ok_rate_measurable`, the ok rate over them. A hand hidden behind the body cannot be
+    measured, and is marked, not invented; this rate says how often the tracker delivers where
+    it could.
+    """
     gt_index = {int(f): i for i, f in enumerate(truth.frame)}
     missing = [int(f) for f in estimate.frame if int(f) not in gt_index]
     if missing:
@@ -62,6 +70,11 @@ def evaluate(estimate: Trajectory, truth: Trajectory) -> dict[str, Any]:
         "joints_mm": {},
         "angles_median_deg": {},
     }
+    if measurable is not None:
+        measurable = np.asarray(measurable, dtype=bool)
+        m = int(measurable.sum())
+        report["measurable"] = m
+        report["ok_rate_measurable"] = float((ok & measurable).sum() / m) if m else None
     for joint in JOINTS:
         err = np.linalg.norm(estimate.joint(joint)[ok] - truth.joint(joint)[g[ok]], axis=1)
         report["joints_mm"][joint] = _stats(err)
@@ -93,8 +106,12 @@ def _fmt(v: float | None) -> str:
 def format_report(report: dict[str, Any]) -> str:
     """The evaluation as a small table."""
     lines = [f"frames {report['frames']}, ok {report['ok']} ({100 * report['ok_rate']:.1f} %); "
-             + ", ".join(f"{k} {v}" for k, v in sorted(report["statuses"].items())),
-             "3-D error over ok frames (mm):   median    p90    max"]
+             + ", ".join(f"{k} {v}" for k, v in sorted(report["statuses"].items()))]
+    if report.get("measurable") is not None:
+        rate = report["ok_rate_measurable"]
+        lines.append(f"ok where head and hand are visible in both views: {report['measurable']} "
+                     "frames, " + ("-" if rate is None else f"{100 * rate:.1f} % ok"))
+    lines.append("3-D error over ok frames (mm):   median    p90    max")
     for joint, s in report["joints_mm"].items():
         lines.append(f"  {joint:<28}  {_fmt(s['median'])} {_fmt(s['p90'])} {_fmt(s['max'])}")
     s = report["naive_alpha0_elbow_mm"]
@@ -139,7 +156,7 @@ def _rows_for(frames: np.ndarray, source_frames: np.ndarray, source: str) -> np.
     if missing:
         more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
         raise StageError(f"{source}: no row for frame(s) {', '.join(map(str, missing[:5]))}{more}"
-                         "; is it the same session as points3d.csv?")
+                         "; is it the same session?")
     return np.array([index[int(f)] for f in frames], dtype=int)
 
 

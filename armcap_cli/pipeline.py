@@ -483,6 +483,15 @@ def run_track(sessions: Iterable[Path], *, out: Path | None = None, force: bool 
 # ---------------------------------------------------------------------------- evaluate
 
 
+def _default_visibility(ground_truth_csv: Path, visibility_csv: Path | None) -> Path | None:
+    """`visibility_csv`, else the synthetic truth's `truth/visibility.csv` beside
+    ground_truth.csv if there is one, else None."""
+    default = Path(ground_truth_csv).parent / "truth" / "visibility.csv"
+    if visibility_csv is None and default.exists():
+        return default
+    return visibility_csv
+
+
 def _evaluate_points3d(points3d_csv: Path, ground_truth_csv: Path, visibility_csv: Path | None
                        ) -> dict:
     """points3d.csv against ground truth; visible per `visibility_csv`, by default the
@@ -495,9 +504,7 @@ def _evaluate_points3d(points3d_csv: Path, ground_truth_csv: Path, visibility_cs
 
     points = triangulation.read_points3d(points3d_csv, max_reproj_px=math.inf)
     truth = read_csv_trajectory(ground_truth_csv, ground_truth=True)
-    default = Path(ground_truth_csv).parent / "truth" / "visibility.csv"
-    if visibility_csv is None and default.exists():
-        visibility_csv = default
+    visibility_csv = _default_visibility(ground_truth_csv, visibility_csv)
     visible = (None, None)
     if visibility_csv is not None:
         visible = evaluate_mod.visible_in_both(evaluate_mod.read_visibility(visibility_csv),
@@ -513,8 +520,9 @@ def run_evaluate(trajectory_csv: Path, ground_truth_csv: Path, *, as_json: bool 
     text table, or JSON with `as_json`."""
     import json
 
+    import numpy as np
+
     from armcap_cli import evaluate as evaluate_mod
-    from armcap_cli.errors import StageError
     from armcap_cli.trajectory import read_csv_trajectory
 
     points_mode = evaluate_mod.is_points3d_csv(trajectory_csv)
@@ -522,11 +530,17 @@ def run_evaluate(trajectory_csv: Path, ground_truth_csv: Path, *, as_json: bool 
         report = _evaluate_points3d(trajectory_csv, ground_truth_csv, visibility_csv)
     else:
         estimate = read_csv_trajectory(trajectory_csv)
+        visibility_csv = _default_visibility(ground_truth_csv, visibility_csv)
+        measurable = None
         if visibility_csv is not None:
-            raise StageError(f"--visibility {visibility_csv}: applies to a points3d.csv only, "
-                             f"and {trajectory_csv} is a trajectory")
+            head, hand = evaluate_mod.visible_in_both(
+                evaluate_mod.read_visibility(visibility_csv), np.asarray(estimate.frame),
+                source=str(visibility_csv))
+            measurable = head & hand
         report = evaluate_mod.evaluate(estimate,
-                                       read_csv_trajectory(ground_truth_csv, ground_truth=True))
+                                       read_csv_trajectory(ground_truth_csv, ground_truth=True),
+                                       measurable)
+        report["visibility_csv"] = None if visibility_csv is None else str(visibility_csv)
     text = json.dumps(report, indent=1)
     if json_out is not None:
         outputs.write_text(json_out, text + "\n")

@@ -16,7 +16,7 @@ from click.testing import CliRunner
 
 from armcap_cli import evaluate, pipeline, triangulation
 from armcap_cli.cli import main
-from armcap_cli.trajectory import GROUND_TRUTH_COLUMNS, TRAJECTORY_COLUMNS, read_csv_trajectory
+from armcap_cli.trajectory import GROUND_TRUTH_COLUMNS, read_csv_trajectory
 
 NAN = math.nan
 HEAD_TRUE = np.array([10.0, -150.0, 1700.0])
@@ -231,13 +231,13 @@ def test_missing_files_exit_1(files, tmp_path: Path) -> None:
     assert out.startswith(f"Error: {absent}: not found")
 
 
-def test_visibility_option_needs_points3d(files, tmp_path: Path) -> None:
-    trajectory = tmp_path / "trajectory.csv"
-    trajectory.write_text(",".join(TRAJECTORY_COLUMNS) + "\n", encoding="utf-8")
-    code, out = _run(str(trajectory), str(files["truth"]), "--visibility",
+def test_a_trajectory_needs_visibility_rows_for_its_frames(files, tracked_sample: Path) -> None:
+    # The tiny visibility file has a few frames; the sample trajectory has 96.
+    code, out = _run(str(tracked_sample / "armcap" / "trajectory.csv"),
+                     str(tracked_sample / "ground_truth.csv"), "--visibility",
                      str(files["visibility"]))
-    assert (code, out.strip()) == (1, f"Error: --visibility {files['visibility']}: applies to a "
-                                      f"points3d.csv only, and {trajectory} is a trajectory")
+    assert code == 1
+    assert out.startswith(f"Error: {files['visibility']}: ") and "frame" in out
 
 
 # ---------------------------------------------------------------------------- the sample session

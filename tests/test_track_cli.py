@@ -96,3 +96,37 @@ def test_evaluate_errors_name_the_file(tmp_path: Path) -> None:
     result = CliRunner().invoke(main, ["evaluate", str(bad), str(bad)])
     assert result.exit_code == 1
     assert f"Error: {bad}: missing column(s)" in result.output
+
+
+def test_evaluate_gives_the_ok_rate_where_head_and_hand_are_visible(tracked: Path,
+                                                                    tmp_path: Path) -> None:
+    # A hidden hand cannot be measured: the ok rate over the frames where the truth's
+    # visibility.csv has head and hand more than half visible in both views, beside the plain one.
+    import csv
+
+    traj_csv = tracked / "armcap" / "trajectory.csv"
+    with traj_csv.open() as f:
+        status = {int(r["frame"]): r["status"] for r in csv.DictReader(f)}
+    with (tracked / "truth" / "visibility.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    for r in rows[10:30]:          # the hand hidden in the right view for 20 frames
+        r["hand_visible_right"] = "0.2"
+    vis = tmp_path / "visibility.csv"
+    with vis.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    cols = ("head_visible_left", "head_visible_right", "hand_visible_left", "hand_visible_right")
+    measurable = [int(r["frame"]) for r in rows if all(float(r[c]) > 0.5 for c in cols)]
+    assert len(measurable) <= 76
+    want = sum(status[f] == "ok" for f in measurable) / len(measurable)
+    result = CliRunner().invoke(main, ["evaluate", str(traj_csv), str(tracked / "ground_truth.csv"),
+                                       "--visibility", str(vis), "--json"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output)
+    assert report["measurable"] == len(measurable)
+    assert report["ok_rate_measurable"] == pytest.approx(want)
+    assert report["ok_rate"] == pytest.approx(sum(s == "ok" for s in status.values()) / 96)
+    text = CliRunner().invoke(main, ["evaluate", str(traj_csv), str(tracked / "ground_truth.csv"),
+                                     "--visibility", str(vis)]).output
+    assert f"visible in both views: {len(measurable)} frames, {100 * want:.1f} % ok" in text
