@@ -418,8 +418,13 @@ def frame_candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_
     sh = float(np.linalg.norm(hand - shoulder))
     layers = []
     values = match_values_by_camera(silhouettes, hand, rig, settings)
-    for slide in reach_slides(sh, reach, settings.reach_slack_mm):
-        h = hand + (shoulder - hand) * (slide / sh) if slide > 0 else hand
+    slides = reach_slides(sh, reach, settings.reach_slack_mm)
+    if hand_at_border(hand, rig):
+        # Cut by the image border in both views, the hand's centre of mass lies towards the
+        # inside of the image, where the arm comes from: it may be farther out than measured.
+        slides = np.concatenate([slides, -away_slides(sh, reach, settings.reach_slack_mm)[1:]])
+    for slide in slides:
+        h = hand + (shoulder - hand) * (slide / sh) if slide != 0 else hand
         cand = _circle_candidates(frame, time_s, head, shoulder, h, values, rig, subject,
                                   settings, alphas)
         if slide > 0:
@@ -428,6 +433,11 @@ def frame_candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_
             cand = replace(cand, note=f"hand slid {slide:.0f} mm towards the shoulder "
                            "(near full reach)",
                            slide_residual_mm=float(max(slide - max(sh - reach, 0.0), 0.0)))
+        elif slide < 0:
+            if cand.status != OK:
+                continue
+            cand = replace(cand, note=f"hand slid {-slide:.0f} mm away from the shoulder "
+                           "(cut by the image border)", slide_residual_mm=float(-slide))
         layers.append(cand)
     if layers[0].status != OK and len(layers) > 1:
         layers = layers[1:]   # the measured hand leaves no pose, a slid one does
@@ -442,6 +452,39 @@ def reach_slides(sh_mm: float, reach_mm: float, slack_mm: float) -> np.ndarray:
         return np.zeros(1)
     top = sh_mm - (reach_mm - slack_mm)
     if top <= 0:
+        return np.zeros(1)
+    return np.linspace(0.0, top, max(2, int(math.ceil(top / 10.0)) + 1))
+
+
+# A hand whose centre projects within this (mm at its depth) of the image border in both views
+# is cut by it there (`hand_at_border`).
+HAND_BORDER_MM = 60.0
+
+
+def hand_at_border(hand_mm: np.ndarray, rig: StereoRig, within_mm: float = HAND_BORDER_MM
+                   ) -> bool:
+    """Does the hand centre project within `within_mm` (converted to px at its depth) of the
+    image border, or outside it, in both views?"""
+    w, h = rig.image_size_px
+    for cam in ("left", "right"):
+        camera = rig.camera(cam)
+        X = np.asarray(hand_mm, float)
+        z = float((camera.R_cam_from_world @ X + camera.t_cam_from_world_mm)[2])
+        if z <= 0:
+            return False
+        u, v = camera.project(X[None])[0]
+        m = camera.K[0, 0] * within_mm / z
+        if m <= u <= w - 1 - m and m <= v <= h - 1 - m:
+            return False
+    return True
+
+
+def away_slides(sh_mm: float, reach_mm: float, slack_mm: float) -> np.ndarray:
+    """Distances (mm) to slide the hand away from the shoulder: 0 alone unless |SH| is within
+    twice `slack_mm` of the reach; then up to `slack_mm` in ~10 mm steps, never beyond the
+    reach."""
+    top = min(slack_mm, reach_mm - sh_mm)
+    if slack_mm <= 0 or sh_mm < reach_mm - 2 * slack_mm or top < 5.0:
         return np.zeros(1)
     return np.linspace(0.0, top, max(2, int(math.ceil(top / 10.0)) + 1))
 

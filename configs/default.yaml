@@ -102,5 +102,5 @@ track:
   match: soft                    # soft (arm pixels score by depth inside the silhouette) | binary (equation 13 as printed)
   arm_radius_mm: 50              # sleeve radius for the soft match: the depth at which an arm pixel scores 1
   prior_weight: 0.2              # weak pull of the objective towards the previous frame's alpha (0 = none)
-  reach_slack_mm: 40             # within this of full reach, also try the hand slid up to this far towards the shoulder (hand depth noise); the best match wins (0 = off)
+  reach_slack_mm: 40             # within this of full reach, also try the hand slid up to this far towards the shoulder (hand depth noise); the best match wins; a hand cut by the image border in both views is also slid up to this far away from it (0 = off)
   slide_cost: 0.03               # similarity a hand slide of 20 mm costs (grows with its square): the measured hand is a measurement

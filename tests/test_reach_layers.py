@@ -283,3 +283,81 @@ def test_the_sequence_keeps_the_measured_hand_unless_a_slide_matches_clearly_bet
                dataclasses.replace(_cand(k, _bump(40 + 3 * k) + 0.2, SLID),
                                    slide_residual_mm=30.0)] for k in range(6)]
     assert [c.layer for c in smoothing.smooth(frames, costly)[0]] == [1] * 6
+
+
+# ---------------------------------------------------------------------------- cut by the border
+
+
+def _point_at_pixel(rig: StereoRig, uv, depth_mm: float) -> np.ndarray:
+    """The 3-D point the left camera sees at pixel `uv` (distorted) at `depth_mm`."""
+    from armcap_cli import geometry
+
+    cam = rig.camera("left")
+    xy = geometry.undistort_pixels(np.array([uv], float), cam.K, cam.dist)[0]
+    Xc = np.array([xy[0], xy[1], 1.0]) * depth_mm
+    return cam.R_cam_from_world.T @ (Xc - cam.t_cam_from_world_mm)
+
+
+def _top_point(rig: StereoRig, highest_v_px: float) -> np.ndarray:
+    """A point at 1.7 m that both views see at rows above `highest_v_px` (the rig is not
+    symmetric: the right view sees it some 50 rows lower)."""
+    for v in range(40, -200, -1):
+        X = _point_at_pixel(rig, (420, v), 1700.0)
+        if max(rig.camera(c).project(X[None])[0][1] for c in ("left", "right")) < highest_v_px:
+            return X
+    raise AssertionError("no such point")
+
+
+def test_a_hand_is_at_the_border_only_where_both_views_cut_it(rig: StereoRig) -> None:
+    assert not tracking.hand_at_border(_point_at_pixel(rig, (320, 240), 1700.0), rig)
+    top = _top_point(rig, 12.0)                           # the top rows of both images
+    assert min(rig.camera(c).project(top[None])[0][1] for c in ("left", "right")) > -80
+    assert tracking.hand_at_border(top, rig)
+    above = _top_point(rig, -10.0)                        # outside both images
+    assert tracking.hand_at_border(above, rig)
+    # In the top rows of the left image only: the right view sees it whole.
+    left_top = _point_at_pixel(rig, (420, 5), 1700.0)
+    assert rig.camera("right").project(left_top[None])[0][1] > 50
+    assert not tracking.hand_at_border(left_top, rig)
+    # At the left image's right edge, but well inside the right image (the baseline).
+    side = _point_at_pixel(rig, (635, 240), 1700.0)
+    assert rig.camera("right").project(side[None])[0][0] < 540
+    assert not tracking.hand_at_border(side, rig)
+
+
+def test_away_slides_stop_at_the_reach_and_come_only_near_it() -> None:
+    assert tracking.away_slides(REACH - 100.0, REACH, 40.0).tolist() == [0.0]
+    assert tracking.away_slides(REACH - 2.0, REACH, 40.0).tolist() == [0.0]   # nothing to gain
+    assert tracking.away_slides(REACH - 50.0, REACH, 0.0).tolist() == [0.0]   # slack 0: off
+    for sh in (REACH - 70.0, REACH - 50.0, REACH - 20.0):
+        slides = tracking.away_slides(sh, REACH, 40.0)
+        assert slides[0] == 0.0 and slides[-1] == pytest.approx(min(40.0, REACH - sh))
+        assert np.diff(slides).max() <= 10.0 + 1e-9
+
+
+def test_a_hand_cut_by_the_border_in_both_views_is_also_slid_outwards(rig: StereoRig) -> None:
+    # A hand 50 mm short of the reach, high in the top rows of both images: besides the measured
+    # hand, layers with the hand slid away from the shoulder, each charged its whole slide.
+    settings = _track(slide_cost=0.03, reach_slack_mm=40.0, alpha_step_rad=math.radians(2.0))
+    hand = _top_point(rig, 12.0)
+    offset = body.shoulder_from_head(np.zeros(3), SUBJECT)
+    shoulder = hand + [0.0, REACH - 50.0, 0.0]           # the arm straight up, 50 mm short
+    head = shoulder - offset
+    assert np.allclose(body.shoulder_from_head(head, SUBJECT), shoulder)
+    assert tracking.hand_at_border(hand, rig)
+    sils = {c: np.zeros((480, 640), np.uint8) for c in ("left", "right")}
+    layers = tracking.frame_candidate_layers(3, 0.1, head, hand, sils, rig, SUBJECT, settings)
+    out = [c for c in layers if np.linalg.norm(c.hand_mm - shoulder) > REACH - 50.0 + 1.0]
+    assert len(out) >= 3
+    for c in out:
+        slide = np.linalg.norm(c.hand_mm - shoulder) - (REACH - 50.0)
+        assert c.slide_residual_mm == pytest.approx(slide, abs=1e-6)
+        assert "away from the shoulder" in c.note
+        assert np.linalg.norm(c.hand_mm - shoulder) <= REACH + 1e-6
+    # The same hand in the middle of the images: no such layers.
+    mid = _point_at_pixel(rig, (320, 240), 1700.0)
+    shift = mid - hand
+    layers = tracking.frame_candidate_layers(3, 0.1, head + shift, mid, sils, rig, SUBJECT,
+                                             settings)
+    assert all(np.linalg.norm(c.hand_mm - (shoulder + shift)) <= REACH - 50.0 + 1e-6
+               for c in layers)
