@@ -353,16 +353,22 @@ def complete_cut_centre(uv_px: np.ndarray, extent_px: np.ndarray, other_uv_px: n
     other view shows how far the centre lies from that edge. The offset is taken as it is: a
     stereo pair sees the object from about the same distance with about the same focal length
     (scaling it by the extents across the cut was worse: the cut narrows the blob too). An axis
-    cut in both views, or on both sides, or where the cut blob is no shorter than the whole
-    one, keeps the centroid.
+    cut on both sides, or where the cut blob is no shorter than the other view's, keeps the
+    centroid.
+
+    Cut on the same side in both views (a hand below the bottom of both images), neither view
+    has the centre; the two centroids would then lie on different points of the hand, and the
+    pair would not triangulate (8-11 px of reprojection error). The view that sees less of it
+    takes the other's offset from the inner edge: both then name the same point of the hand, a
+    little inside its centre. An axis cut on opposite sides in the two views keeps both.
     """
     w, h = image_size_px
     out = np.array(uv_px, np.float64)
     size = (w, h)
     for a in range(2):
         lo, hi = extent_px[a] <= 0, extent_px[a + 2] >= size[a] - 1
-        other_cut = other_extent_px[a] <= 0 or other_extent_px[a + 2] >= size[a] - 1
-        if lo == hi or other_cut:
+        other_lo, other_hi = other_extent_px[a] <= 0, other_extent_px[a + 2] >= size[a] - 1
+        if lo == hi or ((other_lo or other_hi) and (other_lo, other_hi) != (lo, hi)):
             continue
         if extent_px[a + 2] - extent_px[a] >= other_extent_px[a + 2] - other_extent_px[a]:
             # As long as the whole one: the border took nothing (the blob only touches it), or

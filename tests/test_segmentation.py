@@ -412,6 +412,19 @@ def test_a_blob_cut_by_the_border_takes_its_centre_from_the_other_view() -> None
         == pytest.approx(other_uv)
     assert segmentation.complete_cut_centre(cut_uv, cut_ext, cut_uv, cut_ext, (100, 60)) \
         == pytest.approx(cut_uv)
+    # Cut on the same side in both views (a hand below the bottom of both images): the view
+    # that sees less of it takes the other's offset from the inner edge, so both name the same
+    # point of the hand; the one that sees more keeps its centroid.
+    more_uv, more_ext = np.array([30.0, 50.0]), np.array([20.0, 35.0, 40.0, 59.0])
+    less_uv, less_ext = np.array([60.0, 54.0]), np.array([50.0, 48.0, 70.0, 59.0])
+    assert segmentation.complete_cut_centre(less_uv, less_ext, more_uv, more_ext, (100, 60)) \
+        == pytest.approx([60.0, 48.0 + 15.0])
+    assert segmentation.complete_cut_centre(more_uv, more_ext, less_uv, less_ext, (100, 60)) \
+        == pytest.approx(more_uv)
+    # Cut on opposite sides (the top in one view, the bottom in the other): both stay.
+    top_ext = np.array([50.0, 0.0, 70.0, 10.0])
+    assert segmentation.complete_cut_centre(np.array([60.0, 5.0]), top_ext, more_uv, more_ext,
+                                            (100, 60)) == pytest.approx([60.0, 5.0])
     # Touching the border but as long as the whole one (here it took in something else, 30 px
     # more above): nothing was cut, the centroid stays.
     long_ext = np.array([50.0, 0.0, 99.0, 40.0])
