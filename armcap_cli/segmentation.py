@@ -793,6 +793,27 @@ def one_view_face(areas_px: tuple[float, float], history: tuple[tuple[float, ...
     return None
 
 
+def remember_face(state: SegmentState, agreed: bool | None, areas_px: tuple[float, float],
+                  head_mm: np.ndarray, frame: int) -> SegmentState:
+    """`state` with the face memory updated after a frame: an agreed face (`agreed` True) adds
+    its areas to each view's history and becomes the last agreed head; a face in both views
+    that did not agree (False) counts one more frame of disagreement (None: no face in both,
+    the count starts again). After more than `_AGREED_MAX_AGE` disagreeing frames in a row the
+    histories are learnt again: longer than the last agreed head may stand in for the face,
+    the usual areas were learnt from faces that were not whole (a session that starts with
+    the hand at the face), or the face has changed."""
+    if agreed:
+        areas = tuple((*h, float(a))[-_AREA_HISTORY:]
+                      for h, a in zip(state.head_areas, areas_px, strict=True))
+        return replace(state, head_areas=(areas[0], areas[1]),
+                       agreed_head_mm=np.asarray(head_mm, float), agreed_frame=frame,
+                       disagreed=0)
+    disagreed = 0 if agreed is None else state.disagreed + 1
+    if disagreed > _AGREED_MAX_AGE:
+        return replace(state, head_areas=((), ()), disagreed=0)
+    return replace(state, disagreed=disagreed)
+
+
 def faces_off_usual(areas_px: tuple[float, float], history: tuple[tuple[float, ...], ...],
                     *, tolerance: float) -> bool:
     """Is either view's face area off its own recent median by more than `tolerance` (a
@@ -1357,26 +1378,17 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             roi = (0, 0, 0, 0)
             sils.append(np.zeros(fg[c].shape, np.uint8))
         rois.append(roi)
-    head_areas, agreed_mm, agreed_frame = state.head_areas, state.agreed_head_mm, \
-        state.agreed_frame
     hand_areas = state.hand_areas
     if hand_blobs is blobs and min(hand_idx) >= 0:
         hand_areas = tuple((*h, float(v.hand_area_px))[-_AREA_HISTORY:]
                            for h, v in zip(state.hand_areas, views, strict=True))
-    disagreed = 0 if agreed is None else (0 if agreed else state.disagreed + 1)
-    if agreed:
-        head_areas = tuple((*h, float(v.head_area_px))[-_AREA_HISTORY:]
-                           for h, v in zip(state.head_areas, views, strict=True))
-        agreed_mm, agreed_frame = head_mm, frame
-    elif disagreed > _AREA_HISTORY:
-        # Longer than an arm passes over a face: the usual areas were learnt from faces that
-        # were not whole (a session that starts with the hand at the face). Learn them again.
-        head_areas, disagreed = ((), ()), 0
-    new_state = SegmentState(new_head, new_hand,
-                             head_mm if np.all(np.isfinite(head_mm)) else state.head_mm,
-                             (boxes[0], boxes[1]), (templates[0], templates[1]),
-                             (head_areas[0], head_areas[1]), agreed_mm, agreed_frame,
-                             disagreed, headless, hand_areas)
+    memory = remember_face(state, agreed, (views[0].head_area_px, views[1].head_area_px),
+                           head_mm, frame)
+    new_state = replace(memory, head=new_head, hand=new_hand,
+                        head_mm=head_mm if np.all(np.isfinite(head_mm)) else state.head_mm,
+                        skin_boxes=(boxes[0], boxes[1]),
+                        body_templates=(templates[0], templates[1]), headless=headless,
+                        hand_areas=hand_areas)
     windows = tuple((head_win[c], hand_win[c]) for c in range(2))
     result = FrameSegmentation((views[0], views[1]), head_mm, hand_mm, (sils[0], sils[1]),
                                tuple(rois), (blobs[0], blobs[1]), windows)

@@ -253,6 +253,31 @@ def test_a_face_off_its_usual_area_in_either_view_is_noticed() -> None:
                                             tolerance=0.2)   # too little history to tell
 
 
+def test_the_face_memory_outlasts_an_arm_over_the_face_for_as_long_as_the_head_is_held() -> None:
+    # Agreed faces fill the area histories and set the last agreed head. An arm over the face
+    # for 30 frames (faces seen, not agreeing) keeps them: the head is held at that point all
+    # the while. One frame more and the histories are learnt again.
+    state = segmentation.SegmentState()
+    head = np.array([10.0, -150.0, 1700.0])
+    for k in range(20):
+        state = segmentation.remember_face(state, True, (3600.0 + k, 3500.0), head, k)
+    assert [len(h) for h in state.head_areas] == [15, 15]
+    assert state.agreed_frame == 19 and np.allclose(state.agreed_head_mm, head)
+    assert state.head_areas[0][-1] == 3619.0
+    for k in range(20, 50):
+        state = segmentation.remember_face(state, False, (2800.0, 2700.0), head + 40.0, k)
+        assert [len(h) for h in state.head_areas] == [15, 15]
+    assert state.disagreed == 30 and state.agreed_frame == 19
+    assert np.allclose(state.agreed_head_mm, head)
+    state = segmentation.remember_face(state, False, (2800.0, 2700.0), head, 50)
+    assert state.head_areas == ((), ()) and state.disagreed == 0
+    # No face in both views: the count of disagreement starts again, nothing is forgotten.
+    state = segmentation.remember_face(state, True, (3600.0, 3500.0), head, 51)
+    state = segmentation.remember_face(state, False, (2800.0, 2700.0), head, 52)
+    state = segmentation.remember_face(state, None, (np.nan, np.nan), head, 53)
+    assert state.disagreed == 0 and [len(h) for h in state.head_areas] == [1, 1]
+
+
 def test_blobs_measure_area_centroid_and_shape_at_full_resolution() -> None:
     mask = np.zeros((96, 128), bool)
     mask[10:30, 20:60] = True        # 20 x 40 rectangle
