@@ -300,10 +300,10 @@ def hand_outline_centre(xs: np.ndarray, ys: np.ndarray, foreground: np.ndarray, 
     return np.array([cx, cy])
 
 
-def blob_cells(blobs: SkinBlobs, *, grow: int = 0) -> np.ndarray:
-    """(H, W) bool: the full-resolution area of every blob's coarse cells, grown by `grow`
+def blob_cells_of(blobs: SkinBlobs, index: int, *, grow: int = 0) -> np.ndarray:
+    """(H, W) bool: the full-resolution area of blob `index`'s coarse cells, grown by `grow`
     cells."""
-    cells = (blobs.labels > 0).astype(np.uint8)
+    cells = (blobs.labels == index + 1).astype(np.uint8)
     if grow > 0:
         cells = cv2.dilate(cells, np.ones((2 * grow + 1, 2 * grow + 1), np.uint8))
     f = blobs.downsample
@@ -1025,6 +1025,11 @@ _FACE_BOX_WEIGHT = 0.3
 # and only where it takes in less than this share of the subject's clothes.
 _FACE_CUT_FRACTION = 0.1
 _CLOTHES_MAX_FRACTION = 0.02
+# Where more than this share of the clothes is skin-coloured, an edge moves in to the face's
+# `_FACE_KEEP_PERCENTILE` (less `_NARROW_MARGIN`) if that halves the share.
+_CLOTHES_NARROW_FRACTION = 0.05
+_FACE_KEEP_PERCENTILE = 5.0
+_NARROW_MARGIN = 0.005
 # A learnt box goes back to the default after this many frames in a row without a head pair: a
 # box that let something else join the face (clothes, a panel) must not keep it lost for good.
 _BOX_RESET_MISSES = 15
@@ -1075,7 +1080,9 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
     collar is in the face's box too). An edge never moves out where that would make more than
     `_CLOTHES_MAX_FRACTION` of them skin: a maroon shirt lies just beyond g_min, and the shaded
     chin or the collar in the face's box would otherwise take the box out to it, the shirt would
-    join the face, and the head would be lost.
+    join the face, and the head would be lost. Where more than `_CLOTHES_NARROW_FRACTION` of
+    the clothes lie inside the box (skin-coloured stripes), an edge moves in to the face's
+    `_FACE_KEEP_PERCENTILE` where that halves their share.
     """
     x0, y0, x1, y1 = (int(v) for v in bbox_px)
     if x1 <= x0 or y1 <= y0:
@@ -1101,14 +1108,29 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
             out[k] = max(float(np.percentile(v, 5.0)) - m, lim[k])
         elif not lo and np.mean(v > edge) > cut:
             out[k] = min(float(np.percentile(v, 95.0)) + m, lim[k])
-    if clothes is not None and np.any(out != default):
-        cloth = _clothes_colours(frame_bgr, gain_bgr, clothes, skin.min_intensity)
-        if cloth is not None:
-            for k in np.flatnonzero(out != default):
-                trial = default.copy()
-                trial[k] = out[k]
-                if _in_box(*cloth, trial).mean() > _CLOTHES_MAX_FRACTION:
-                    out[k] = default[k]
+    cloth = None if clothes is None else \
+        _clothes_colours(frame_bgr, gain_bgr, clothes, skin.min_intensity)
+    if cloth is None:
+        return out
+    for k in np.flatnonzero(out != default):
+        trial = default.copy()
+        trial[k] = out[k]
+        if _in_box(*cloth, trial).mean() > _CLOTHES_MAX_FRACTION:
+            out[k] = default[k]
+    # Clothes of skin colour (a shirt's pink stripes): an edge moves in towards the face where
+    # that takes most of the clothes out and leaves the face whole.
+    worn = _in_box(*cloth, out).mean()
+    if worn > _CLOTHES_NARROW_FRACTION:
+        q = _FACE_KEEP_PERCENTILE
+        for k, (v, lo) in enumerate(((rs, True), (rs, False), (gs, True), (gs, False))):
+            edge = float(np.percentile(v, q if lo else 100.0 - q))
+            edge = edge - _NARROW_MARGIN if lo else edge + _NARROW_MARGIN
+            if (edge <= out[k]) if lo else (edge >= out[k]):
+                continue
+            trial = out.copy()
+            trial[k] = edge
+            if _in_box(*cloth, trial).mean() < 0.5 * worn:
+                out, worn = trial, _in_box(*cloth, trial).mean()
     return out
 
 
@@ -1346,10 +1368,11 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         # A head both views agree on, on a torso: its colours are the subject's skin.
         for c in range(2):
             changed = diffs[c] > seg.skin_change_threshold
-            # Clothes: the torso, less any skin blob (the hand in front of it) and its border.
+            # Clothes: the torso, less the hand in front of it (and its border).
             clothes = body_part_mask(head_mm, subject, rig.camera(CAMERAS[c]), size, "torso") \
-                & changed \
-                & ~blob_cells(blobs[c], grow=1)
+                & changed
+            if hand_idx[c] >= 0:
+                clothes &= ~blob_cells_of(hand_blobs[c], hand_idx[c], grow=1)
             fit = face_skin_box(frames_bgr[c], backgrounds[c].gain_bgr,
                                 blobs[c].bboxes_px[head_idx[c]], changed, seg.skin, clothes)
             if fit is not None:

@@ -121,6 +121,39 @@ def test_the_box_never_widens_onto_the_subjects_clothes(settings) -> None:
             assert guarded[2] == pytest.approx(free[2])
 
 
+def test_the_box_narrows_towards_the_face_where_the_clothes_are_skin_coloured(settings) -> None:
+    # A shirt with pink stripes at r 0.415-0.43, inside the default box (r_min 0.40), under a
+    # face at r 0.44-0.49: r_min moves in between, the stripes leave the skin mask and the face
+    # stays. A grey shirt, or no clothes known, leaves the default box as it is.
+    skin = settings.segment.skin
+    rng = np.random.default_rng(9)
+    bg = _image(90, 80)
+    frame = bg.copy()
+    frame[10:40, 25:55] = np.round(_bgr_of(rng.uniform(0.44, 0.49, (30, 30)),
+                                           rng.uniform(0.29, 0.32, (30, 30))))
+    changed = np.zeros(frame.shape[:2], bool)
+    changed[10:90] = True
+    clothes = np.zeros_like(changed)
+    clothes[45:90] = True
+    bbox = np.array([20, 5, 60, 44])
+    default = np.array([skin.r_min, skin.r_max, skin.g_min, skin.g_max])
+    stripes = np.where((np.arange(80) // 8) % 2 == 0, 1.0, 0.0)[None, :] * np.ones((45, 1))
+    shirt = np.where(stripes[..., None] > 0,
+                     _bgr_of(rng.uniform(0.415, 0.43, (45, 80)), np.full((45, 80), 0.30)),
+                     np.full((45, 80, 3), 60.0))
+    frame[45:90] = np.round(shirt)
+    assert segmentation.skin_mask(frame, skin)[45:].mean() > 0.4
+    box = segmentation.face_skin_box(frame, np.ones(3), bbox, changed, skin, clothes)
+    assert box is not None and 0.43 < box[0] < 0.445
+    learnt = segmentation.skin_mask(frame, segmentation.box_settings(skin, box))
+    assert learnt[45:].mean() < 0.02 and learnt[10:40, 25:55].mean() > 0.9
+    assert np.allclose(segmentation.face_skin_box(frame, np.ones(3), bbox, changed, skin),
+                       default)
+    frame[45:90] = 90
+    assert np.allclose(segmentation.face_skin_box(frame, np.ones(3), bbox, changed, skin,
+                                                  clothes), default)
+
+
 def test_a_learnt_box_is_forgotten_after_frames_without_a_head(settings, rig) -> None:
     # A learnt box that let the shirt join the face loses the head; after
     # `_BOX_RESET_MISSES` frames in a row without one, the default box is back.
