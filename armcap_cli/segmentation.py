@@ -143,6 +143,10 @@ def _connected_components(binary: np.ndarray) -> tuple[int, np.ndarray, np.ndarr
     return n - 1, labels, stats[1:]
 
 
+# See `find_blobs`: at downsample 4 and 8 the cross is 3x3 cells.
+_OPEN_PX = 4.0
+
+
 def find_blobs(mask: np.ndarray, *, downsample: int, min_cell_fill: float = 0.5,
                open_cells: bool = False, intensity: np.ndarray | None = None) -> SkinBlobs:
     """Label skin blobs on the mask shrunk by `downsample` (a cell is skin when at least
@@ -155,8 +159,11 @@ def find_blobs(mask: np.ndarray, *, downsample: int, min_cell_fill: float = 0.5,
     if open_cells:
         # A morphological opening with a cross on the coarse grid: single cells and diagonal
         # chains (a skin-coloured check or stripe of a shirt, noise) go, a face or hand stays.
-        # A component the opening erases completely (a small, far hand) comes back whole.
-        cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+        # A component the opening erases completely (a small, far hand) comes back whole. The
+        # cross spans about `_OPEN_PX` full-resolution px either side whatever the downsample:
+        # on a finer grid a 3x3 cross keeps a shirt's 3 px stripes, which join face and hand.
+        r = max(1, int(round(_OPEN_PX / f)))
+        cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (2 * r + 1, 2 * r + 1))
         opened = cv2.morphologyEx(coarse.astype(np.uint8), cv2.MORPH_OPEN, cross).astype(bool)
         n0, lab0, _ = _connected_components(coarse)
         survived = np.zeros(n0 + 1, bool)

@@ -368,6 +368,21 @@ def test_open_cells_cuts_a_face_from_checks_and_keeps_a_small_hand() -> None:
     assert len(small) == 1 and segmentation.refine_centroid(opened, small[0])[1] == 256
 
 
+@pytest.mark.parametrize("downsample", [1, 2, 4, 8])
+def test_a_shirts_thin_stripes_never_join_the_face_at_any_downsample(downsample: int) -> None:
+    # 3 px skin-coloured stripes every 16 px down a shirt, one of them up the neck into the
+    # face: at every downsample the face is a blob of its own (at 1 a 3x3 cross kept them).
+    mask = np.zeros((160, 160), bool)
+    mask[64:, 8:152] = (np.arange(8, 152) % 16 < 3)[None, :]
+    mask[16:56, 60:100] = True                   # the face, 40 x 40
+    mask[56:64, 64:67] = True                    # a stripe up the neck
+    blobs = segmentation.find_blobs(mask, downsample=downsample, open_cells=True)
+    face = int(np.argmax(blobs.areas_px))
+    x0, y0, x1, y1 = blobs.bboxes_px[face]
+    assert y1 <= 72 and 1400 <= blobs.areas_px[face] <= 1800
+    assert np.linalg.norm(blobs.centroids_px[face] - [79.5, 35.5]) < 2.0
+
+
 # ---------------------------------------------------------------------------- prediction
 
 
