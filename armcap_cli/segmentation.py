@@ -530,9 +530,16 @@ def body_area_mask(head_mm: np.ndarray, subject: Subject, camera, image_size_px:
 
     Each part is convex, so the filled hull of its projected outline is its image area.
     """
+    return _parts_mask(body_outline_points(head_mm, subject), camera, image_size_px, margin_px)
+
+
+def _parts_mask(parts: list[np.ndarray], camera, image_size_px: tuple[int, int],
+                margin_px: float) -> np.ndarray:
+    """(H, W) bool: the filled hulls of convex 3-D outlines (M, 3) projected, grown by
+    `margin_px`."""
     w, h = image_size_px
     out = np.zeros((h, w), np.uint8)
-    for pts in body_outline_points(head_mm, subject):
+    for pts in parts:
         uv = camera.project(pts)
         uv = uv[np.all(np.isfinite(uv), axis=-1)]
         if len(uv) < 3:
@@ -1055,17 +1062,8 @@ def body_part_mask(head_mm: np.ndarray, subject: Subject, camera,
                    ) -> np.ndarray:
     """(H, W) bool: one projected part of the body model, "torso" or "head", grown by
     `margin_px`."""
-    w, h = image_size_px
-    out = np.zeros((h, w), np.uint8)
-    uv = camera.project(body_outline_points(head_mm, subject)[("torso", "head").index(part)])
-    uv = uv[np.all(np.isfinite(uv), axis=-1)]
-    if len(uv) >= 3:
-        hull = cv2.convexHull(np.round(np.clip(uv, -4 * w, 4 * w)).astype(np.int32))
-        cv2.fillConvexPoly(out, hull, 1)
-    if margin_px > 0:
-        k = 2 * int(round(margin_px)) + 1
-        out = cv2.dilate(out, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
-    return out.astype(bool)
+    outline = body_outline_points(head_mm, subject)[("torso", "head").index(part)]
+    return _parts_mask([outline], camera, image_size_px, margin_px)
 
 
 def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarray,
