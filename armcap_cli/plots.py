@@ -69,8 +69,7 @@ def similarity_curves(shoulder_mm: np.ndarray, hand_mm: np.ndarray, alpha_rad: n
     totals = {w: np.zeros(len(alpha_rad)) for w in widths_px}
     for cam in cams:
         camera = rig.camera(cam)
-        depth_mm = (camera.R_cam_from_world @ np.asarray(hand_mm, float)
-                    + camera.t_cam_from_world_mm)[2]
+        depth_mm = float(camera.depth_mm(np.asarray(hand_mm, float)))
         soft = (settings.arm_radius_mm * camera.K[0, 0] / max(depth_mm, 1.0)
                 if settings.match == "soft" else 0.0)
         values = tracking.silhouette_values(silhouettes[cam],

@@ -38,6 +38,11 @@ class CameraModel:
         return geometry.project(geometry.to_camera(points_world_mm, self.R_cam_from_world,
                                                    self.t_cam_from_world_mm), self.K, self.dist)
 
+    def depth_mm(self, points_world_mm: np.ndarray) -> np.ndarray:
+        """World points (..., 3) -> their depth (...,) along this camera's optical axis, mm."""
+        return geometry.to_camera(points_world_mm, self.R_cam_from_world,
+                                  self.t_cam_from_world_mm)[..., 2]
+
     @property
     def centre_world_mm(self) -> np.ndarray:
         return -self.R_cam_from_world.T @ self.t_cam_from_world_mm

@@ -776,7 +776,7 @@ def faces_agree(area_left_px: float, area_right_px: float, head_mm: np.ndarray,
     scale = []
     for cam in CAMERAS:
         camera = rig.camera(cam)
-        z = float((camera.R_cam_from_world @ head_mm + camera.t_cam_from_world_mm)[2])
+        z = float(camera.depth_mm(head_mm))
         scale.append(camera.K[0, 0] * camera.K[1, 1] / max(z, 1.0) ** 2)
     ratio = (area_left_px / area_right_px) / (scale[0] / scale[1])
     return bool(abs(np.log(ratio)) <= np.log1p(tolerance))
@@ -790,16 +790,22 @@ def point_on_ray_near(camera, uv_px: np.ndarray, near_mm: np.ndarray) -> np.ndar
     return o + d * float(np.dot(near_mm - o, d) / np.dot(d, d))
 
 
+def off_usual(area_px: float, history: tuple[float, ...]) -> float | None:
+    """|log(area / median of `history`)|: how far an area is off its usual size; None while
+    `history` is shorter than `_AREA_MIN_HISTORY`."""
+    if len(history) < _AREA_MIN_HISTORY:
+        return None
+    return abs(float(np.log(area_px / float(np.median(history)))))
+
+
 def one_view_face(areas_px: tuple[float, float], history: tuple[tuple[float, ...], ...],
                   *, tolerance: float) -> int | None:
     """Which view's face is not whole (0 left, 1 right), or None: the one whose area is off its
     own recent median by more than half `tolerance` (and twice as much as the other's) while
     the other's is within half of it."""
-    dev = []
-    for a, h in zip(areas_px, history, strict=True):
-        if len(h) < _AREA_MIN_HISTORY:
-            return None
-        dev.append(abs(np.log(a / float(np.median(h)))))
+    dev = [off_usual(a, h) for a, h in zip(areas_px, history, strict=True)]
+    if None in dev:
+        return None
     for c in (0, 1):
         if dev[c] > np.log1p(tolerance / 2) and dev[1 - c] <= np.log1p(tolerance / 2) \
                 and dev[c] > 2 * dev[1 - c]:
@@ -832,10 +838,8 @@ def faces_off_usual(areas_px: tuple[float, float], history: tuple[tuple[float, .
                     *, tolerance: float) -> bool:
     """Is either view's face area off its own recent median by more than `tolerance` (a
     fraction)? False while a history is shorter than `_AREA_MIN_HISTORY`."""
-    if any(len(h) < _AREA_MIN_HISTORY for h in history):
-        return False
-    return any(abs(np.log(a / float(np.median(h)))) > np.log1p(tolerance)
-               for a, h in zip(areas_px, history, strict=True))
+    dev = [off_usual(a, h) for a, h in zip(areas_px, history, strict=True)]
+    return None not in dev and max(dev) > np.log1p(tolerance)
 
 
 @dataclass(frozen=True)
@@ -1168,9 +1172,8 @@ _HAND_AREA_FACTOR = 1.5
 def _usual_area(area_px: float, history: tuple[float, ...]) -> bool:
     """Is `area_px` within `_HAND_AREA_FACTOR` of the median of `history` (of at least
     `_AREA_MIN_HISTORY` areas)?"""
-    if len(history) < _AREA_MIN_HISTORY:
-        return False
-    return abs(np.log(area_px / float(np.median(history)))) <= np.log(_HAND_AREA_FACTOR)
+    dev = off_usual(area_px, history)
+    return dev is not None and dev <= np.log(_HAND_AREA_FACTOR)
 
 
 def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.ndarray, ...],
@@ -1203,6 +1206,16 @@ def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.
                               min_cell_fill=seg.min_cell_fill, open_cells=seg.open_cells,
                               intensity=blobs[c].intensity))
     return out[0], out[1]
+
+
+def _head_projected(views: list[ViewResult], head_mm: np.ndarray, rig: StereoRig,
+                    cameras: tuple[int, ...]) -> list[ViewResult]:
+    """`views` with the head centre of the given cameras (0 left, 1 right) replaced by the
+    projection of `head_mm`."""
+    out = list(views)
+    for c in cameras:
+        out[c] = replace(out[c], head_px=rig.camera(CAMERAS[c]).project(head_mm[None])[0])
+    return out
 
 
 def subject_skin(frame_skin: np.ndarray, background: Background, changed: np.ndarray
@@ -1319,13 +1332,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         # The hand was one blob with the face: the blob's centre is not the face's. A head moves
         # little; it is held where the two views last agreed on it.
         head_mm = np.asarray(state.agreed_head_mm, float)
-        for c, cam in enumerate(CAMERAS):
-            views[c] = replace(views[c], head_px=rig.camera(cam).project(head_mm[None])[0])
+        views = _head_projected(views, head_mm, rig, (0, 1))
     elif min(head_idx) < 0 <= max(head_idx):
         # A head seen in one view (`_one_view_head`): the other view's centre is its projection.
-        hidden = head_idx.index(-1)
-        uv = rig.camera(CAMERAS[hidden]).project(head_mm[None])[0]
-        views[hidden] = replace(views[hidden], head_px=uv)
+        views = _head_projected(views, head_mm, rig, (head_idx.index(-1),))
     agreed = None
     if seg.head_view_check and min(head_idx) >= 0 and not face_held:
         areas = (views[0].head_area_px, views[1].head_area_px)
@@ -1333,9 +1343,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         # Agreeing (and so becoming the reference) takes both faces within half the tolerance
         # of their usual areas: an arm sliding over a face takes its area down step by step.
         tol = seg.head_area_tolerance
-        usual = all(len(h) < _AREA_MIN_HISTORY
-                    or abs(np.log(a / float(np.median(h)))) <= np.log1p(tol / 2)
-                    for a, h in zip(areas, state.head_areas, strict=True))
+        usual = all(dev is None or dev <= np.log1p(tol / 2)
+                    for dev in map(off_usual, areas, state.head_areas))
         agreed = bool(usual and np.all(np.isfinite(ref))
                       and faces_agree(*areas, ref, rig, tolerance=tol / 2))
         off = None if agreed or not recent else \
@@ -1346,13 +1355,11 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             good = 1 - off
             X = point_on_ray_near(rig.camera(CAMERAS[good]), views[good].head_px,
                                   state.agreed_head_mm)
-            views[off] = replace(views[off], head_px=rig.camera(CAMERAS[off]).project(X[None])[0])
+            views = _head_projected(views, X, rig, (off,))
         elif not agreed and settled and faces_off_usual(areas, state.head_areas, tolerance=tol):
             # Both faces, or one with nothing to borrow from, off their usual areas: merged
             # with the hand or hidden by the arm. Neither centre is the face's: hold the head.
-            for c, cam in enumerate(CAMERAS):
-                views[c] = replace(views[c], head_px=rig.camera(cam).project(
-                    np.asarray(state.agreed_head_mm, float)[None])[0])
+            views = _head_projected(views, np.asarray(state.agreed_head_mm, float), rig, (0, 1))
     for v in views:
         head_px.append(v.head_px)
         hand_px.append(v.hand_px)

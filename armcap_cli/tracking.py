@@ -469,7 +469,7 @@ def hand_at_border(hand_mm: np.ndarray, rig: StereoRig, within_mm: float = HAND_
     for cam in ("left", "right"):
         camera = rig.camera(cam)
         X = np.asarray(hand_mm, float)
-        z = float((camera.R_cam_from_world @ X + camera.t_cam_from_world_mm)[2])
+        z = float(camera.depth_mm(X))
         if z <= 0:
             return False
         u, v = camera.project(X[None])[0]
@@ -508,8 +508,7 @@ def match_values_by_camera(silhouettes: dict[str, np.ndarray], hand_mm: np.ndarr
     out = {}
     for cam in cams:
         camera = rig.camera(cam)
-        depth_mm = geometry.to_camera(hand_mm, camera.R_cam_from_world,
-                                      camera.t_cam_from_world_mm)[2]
+        depth_mm = float(camera.depth_mm(hand_mm))
         soft = settings.arm_radius_mm * camera.K[0, 0] / max(depth_mm, 1.0) \
             if settings.match == "soft" else 0.0
         out[cam] = silhouette_values(silhouettes[cam], body_value=settings.body_region_value,
