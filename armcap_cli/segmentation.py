@@ -746,6 +746,7 @@ class SegmentState:
     head: tuple[Track2D, Track2D] = (Track2D(), Track2D())
     hand: tuple[Track2D, Track2D] = (Track2D(), Track2D())
     head_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))  # last head seen
+    head_frame: int = -1   # the frame of `head_mm`
     # Per camera (r_min, r_max, g_min, g_max) learnt from the subject's face, None = the default.
     skin_boxes: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
     # Per camera the learnt look of the head/torso area (see `body_changes`).
@@ -894,6 +895,8 @@ _HEAD_PRIOR_MM = 100.0
 _HEAD_GATE_MM = 250.0
 # ... once the two views have agreed on the head in this many frames.
 _PRIOR_MIN_AGREED = 10
+# Before that, the last head seen is the prior for this many frames.
+_LAST_HEAD_MAX_AGE = 5
 
 
 def _window_cost(uv: np.ndarray, window: tuple[np.ndarray | None, float]) -> np.ndarray:
@@ -1282,8 +1285,13 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     # The last agreed head is a prior once it has been agreed on for a while: a session that
     # starts with the hand at the face may agree on the hand for a few frames.
     settled = recent and min(len(h) for h in state.head_areas) >= _PRIOR_MIN_AGREED
-    hi, hj, head_mm = _choose_head(blobs, head_win, rig, fg, seg, subject,
-                                   state.agreed_head_mm if settled else None)
+    if settled:
+        prior = state.agreed_head_mm
+    elif state.head_frame >= 0 and frame - state.head_frame <= _LAST_HEAD_MAX_AGE:
+        prior = state.head_mm
+    else:
+        prior = None
+    hi, hj, head_mm = _choose_head(blobs, head_win, rig, fg, seg, subject, prior)
     head_idx = (hi, hj)
     ref_head = head_mm if np.all(np.isfinite(head_mm)) else state.head_mm
     shoulder = body.shoulder_from_head(ref_head, subject)
@@ -1334,8 +1342,11 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         head_mm = np.asarray(state.agreed_head_mm, float)
         views = _head_projected(views, head_mm, rig, (0, 1))
     elif min(head_idx) < 0 <= max(head_idx):
-        # A head seen in one view (`_one_view_head`): the other view's centre is its projection.
-        views = _head_projected(views, head_mm, rig, (head_idx.index(-1),))
+        # A head seen in one view (`_one_view_head`): on that view's ray through the refined
+        # centre, nearest the prior; the other view's centre is its projection.
+        seen = 1 - head_idx.index(-1)
+        head_mm = point_on_ray_near(rig.camera(CAMERAS[seen]), views[seen].head_px, prior)
+        views = _head_projected(views, head_mm, rig, (1 - seen,))
     agreed = None
     if seg.head_view_check and min(head_idx) >= 0 and not face_held:
         areas = (views[0].head_area_px, views[1].head_area_px)
@@ -1421,6 +1432,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                            head_mm, frame)
     new_state = replace(memory, head=new_head, hand=new_hand,
                         head_mm=head_mm if np.all(np.isfinite(head_mm)) else state.head_mm,
+                        head_frame=frame if np.all(np.isfinite(head_mm)) else state.head_frame,
                         skin_boxes=(boxes[0], boxes[1]),
                         body_templates=(templates[0], templates[1]), headless=headless,
                         hand_areas=hand_areas)

@@ -4,6 +4,7 @@ rendered sessions (distractors, acceptance figures) and its bad inputs."""
 from __future__ import annotations
 
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -209,6 +210,58 @@ def test_a_hand_raised_above_a_hidden_face_is_not_taken_for_the_head(settings, r
     # Nothing near the prior in either view: no head at all, rather than the hand.
     blobs = _disc_blobs(rig, {"left": [hand], "right": [hand]})
     assert segmentation._choose_head(blobs, windows, rig, fg, seg, subject, prior)[:2] == (-1, -1)
+
+
+def _person_frames(rig, settings, head_mm, hand_mm, *, faces=(True, True)):
+    """Per camera a frame of a grey room with a shirt where the body model puts the torso, a
+    skin disc where the face is (where `faces` says it is seen) and one where the hand is."""
+    import cv2
+
+    frames = []
+    for c, cam in enumerate(segmentation.CAMERAS):
+        camera = rig.camera(cam)
+        img = _image(480, 640)
+        torso = segmentation.body_part_mask(head_mm, settings.subject, camera, (640, 480),
+                                            "torso")
+        img[torso] = (120, 80, 50)
+        for X, seen in ((head_mm, faces[c]), (hand_mm, True)):
+            u, v = camera.project(np.asarray(X, float)[None])[0]
+            colour = SKIN_BGR if seen else (120, 80, 50)   # hidden: the sleeve is over it
+            cv2.circle(img, (int(round(u)), int(round(v))), 18, colour, -1)
+        frames.append(img)
+    return tuple(frames)
+
+
+def test_a_head_seen_in_one_view_stays_the_head_before_the_views_ever_agree(settings, rig
+                                                                             ) -> None:
+    # A session that starts with the hand raised above the head, the forearm over the face in
+    # the right view: no agreed head exists yet to be a prior. The head pair of the first
+    # frame is. As the right view's search window grows, the hand pair (head-shaped, on the
+    # torso) falls into it; the hand moved 300 mm from the head and is not taken for it. The
+    # left view's face alone gives the head, on its ray through the refined centre: the right
+    # view's head is that point's projection, so the pair triangulates back onto it (a coarse
+    # centre there made the head drift 70 mm in depth over six frames).
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [60.0, -300.0, -80.0]
+    bg = _image(480, 640)
+    seg = replace(settings.segment, downsample=4)
+    backgrounds = segmentation.prepare_backgrounds((bg, bg), seg)
+    state = segmentation.SegmentState()
+    run = []
+    for k in range(6):
+        frames = _person_frames(rig, settings, head, hand, faces=(True, k == 0))
+        res, state = segmentation.segment_frame(k, frames, backgrounds, rig, state,
+                                                settings=seg, subject=settings.subject)
+        run.append(res)
+    assert np.linalg.norm(run[0].head_mm - head) < 20.0
+    assert run[-1].windows[1][0][1] > 100.0   # the right view's window has grown past the hand
+    for res in run[1:]:
+        assert res.views[0].head_blob >= 0 and res.views[1].head_blob == -1
+        assert np.linalg.norm(res.head_mm - run[0].head_mm) < 2.0
+        tri = triangulation.triangulate(res.views[0].head_px[None], res.views[1].head_px[None],
+                                        rig, refine=False)
+        assert np.linalg.norm(tri.points_mm[0] - res.head_mm) < 1.0
+        assert np.linalg.norm(res.hand_mm - hand) < 30.0
 
 
 def test_a_hand_in_front_of_the_face_is_found_once_the_face_is_taken_out(settings, rig) -> None:
