@@ -243,7 +243,15 @@ def refine_centroid(blobs: SkinBlobs, index: int, *, min_relative_intensity: flo
 
 def hand_outline_centre(xs: np.ndarray, ys: np.ndarray, foreground: np.ndarray, *,
                         min_true_edge: float = 0.4) -> np.ndarray | None:
-    """(2,) the centre of the ellipse fitted to a hand blob's own outline, or None.
+    """(2,) the centre of the ellipse fitted to a hand blob's own outline, or None (see
+    `hand_outline`)."""
+    fit = hand_outline(xs, ys, foreground, min_true_edge=min_true_edge)
+    return None if fit is None else fit[0]
+
+
+def hand_outline(xs: np.ndarray, ys: np.ndarray, foreground: np.ndarray, *,
+                 min_true_edge: float = 0.4) -> tuple[np.ndarray, float] | None:
+    """((2,) centre, area px) of the ellipse fitted to a hand blob's own outline, or None.
 
     Two things take pixels from a hand blob, differently in each view, and so move its centre
     of mass by a different amount in each: the sleeve (or the image border) hiding its wrist
@@ -304,7 +312,7 @@ def hand_outline_centre(xs: np.ndarray, ys: np.ndarray, foreground: np.ndarray, 
     if area == 0 or (fitted & hand).sum() < 0.85 * hand.sum() \
             or (fitted & seen).sum() < 0.9 * area:
         return None
-    return np.array([cx, cy])
+    return np.array([cx, cy]), float(area)
 
 
 def blob_cells_of(blobs: SkinBlobs, index: int, *, grow: int = 0) -> np.ndarray:
@@ -740,6 +748,46 @@ class ViewResult:
 
 
 @dataclass(frozen=True)
+class FaceShape:
+    """Where a whole face's skin lay in one view: a mask placed relative to the projected head
+    point, so that it moves with the head."""
+
+    mask: np.ndarray        # (h, w) bool
+    offset_px: np.ndarray   # (2,) int64: the mask's top-left corner minus the head point
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mask", _frozen(self.mask))
+        object.__setattr__(self, "offset_px", _frozen(np.asarray(self.offset_px, np.int64)))
+
+
+def face_shape(xs: np.ndarray, ys: np.ndarray, anchor_px: np.ndarray) -> FaceShape:
+    """The `FaceShape` of a face's pixels (xs, ys) with the head point at `anchor_px`."""
+    x0, y0 = int(xs.min()), int(ys.min())
+    mask = np.zeros((int(ys.max()) - y0 + 1, int(xs.max()) - x0 + 1), bool)
+    mask[ys - y0, xs - x0] = True
+    a = np.round(np.asarray(anchor_px, float)).astype(np.int64)
+    return FaceShape(mask, np.array([x0, y0]) - a)
+
+
+def face_shape_mask(shape: FaceShape, anchor_px: np.ndarray, image_size_px: tuple[int, int],
+                    *, margin_px: int) -> np.ndarray:
+    """(H, W) bool: `shape` placed at the head point `anchor_px`, grown by `margin_px`."""
+    w_img, h_img = image_size_px
+    out = np.zeros((h_img, w_img), bool)
+    if not np.all(np.isfinite(anchor_px)):
+        return out
+    m = margin_px
+    grown = cv2.dilate(np.pad(shape.mask, m).astype(np.uint8),
+                       cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * m + 1, 2 * m + 1)))
+    x0, y0 = np.round(np.asarray(anchor_px, float)).astype(np.int64) + shape.offset_px - m
+    h, w = grown.shape
+    gx0, gy0, gx1, gy1 = max(x0, 0), max(y0, 0), min(x0 + w, w_img), min(y0 + h, h_img)
+    if gx1 > gx0 and gy1 > gy0:
+        out[gy0:gy1, gx0:gx1] = grown[gy0 - y0:gy1 - y0, gx0 - x0:gx1 - x0] > 0
+    return out
+
+
+@dataclass(frozen=True)
 class SegmentState:
     """What `segment_frame` carries from one frame to the next (`SegmentState()` to start)."""
 
@@ -760,6 +808,8 @@ class SegmentState:
     headless: int = 0    # frames in a row without a head pair (see `_BOX_RESET_MISSES`)
     # Per camera the hand's area (px) in the last frames it was a blob of its own.
     hand_areas: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
+    # Per camera where the face's skin lay in the last frame the views agreed on it.
+    face_shapes: tuple[FaceShape | None, FaceShape | None] = (None, None)
 
 
 # The face-area history: its length, how much of it is needed, and how old (frames) the last
@@ -1179,16 +1229,33 @@ def _usual_area(area_px: float, history: tuple[float, ...]) -> bool:
     return dev is not None and dev <= np.log(_HAND_AREA_FACTOR)
 
 
+def _whole_hand(blobs: SkinBlobs, index: int, history: tuple[float, ...],
+                foreground: np.ndarray, seg: SegmentSettings) -> bool:
+    """Is blob `index` a whole hand: of its usual area, or with an outline (`hand_outline`,
+    the edge against the face left out) of that area?"""
+    if _usual_area(float(blobs.areas_px[index]), history):
+        return True
+    if seg.hand_centre != "outline":
+        return False
+    part = measure_part(blobs, index, min_relative_intensity=seg.skin.min_relative_intensity)
+    fit = hand_outline(part.xs, part.ys, foreground)
+    return fit is not None and _usual_area(fit[1], history)
+
+
 def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.ndarray, ...],
                        head_mm: np.ndarray, templates: tuple[BodyTemplate, BodyTemplate],
-                       rig: StereoRig, seg: SegmentSettings, subject: Subject
+                       rig: StereoRig, seg: SegmentSettings, subject: Subject,
+                       faces: tuple[FaceShape | None, FaceShape | None] = (None, None)
                        ) -> tuple[SkinBlobs, SkinBlobs] | None:
     """Each view's skin blobs with the face taken out; None until both body templates are known.
 
     A hand in front of the face, or touching it, is one skin blob with it. The face is the
     skin of the projected head (grown by `_FACE_MARGIN_PX`) that looks as the body template has
-    it; a hand over it has changed it (`template_changes`). What is left of the skin mask is
-    labelled again: the hand, and whatever skin is not the face.
+    it; a hand over it has changed it (`template_changes`). Where a view's `faces` shape is
+    known (the face's skin when it was last whole), the face is also within that shape grown
+    by `_FACE_MARGIN_PX`: a hand beside the face, inside the head's outline but off its skin,
+    stays whole. What is left of the skin mask is labelled again: the hand, and whatever skin
+    is not the face.
     """
     out = []
     size = rig.image_size_px
@@ -1199,6 +1266,8 @@ def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.
         camera = rig.camera(cam)
         anchor = camera.project(np.asarray(head_mm, float)[None])[0]
         face = body_part_mask(head_mm, subject, camera, size, "head", margin_px=_FACE_MARGIN_PX)
+        if faces[c] is not None:
+            face &= face_shape_mask(faces[c], anchor, size, margin_px=_FACE_MARGIN_PX)
         crop = _head_relative_crop(_grey_half(frames_bgr[c]), anchor, template.box_px)
         change = template_changes(crop, anchor, face, template,
                                   threshold=seg.body_change_threshold,
@@ -1300,13 +1369,16 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     if min(di, dj) < 0 and seg.hand_on_face and seg.body_template \
             and np.all(np.isfinite(head_mm)):
         off_face = blobs_off_the_face(blobs, frames_bgr, state.agreed_head_mm if settled
-                                      else head_mm, state.body_templates, rig, seg, subject)
+                                      else head_mm, state.body_templates, rig, seg, subject,
+                                      state.face_shapes)
         if off_face is not None:
             si, sj = _choose_hand(off_face, hand_win, (-1, -1), rig, shoulder, seg, subject)
-            # Only a whole hand: a piece of it, or one with pieces of the face, is no hand.
+            # Only a whole hand: a piece of it, or one with pieces of the face, is no hand;
+            # a hand partly hidden by the face is whole where its own outline is.
             if min(si, sj) >= 0 and all(
-                    _usual_area(float(b.areas_px[k]), h)
-                    for b, k, h in zip(off_face, (si, sj), state.hand_areas, strict=True)):
+                    _whole_hand(b, k, h, f, seg)
+                    for b, k, h, f in zip(off_face, (si, sj), state.hand_areas, fg,
+                                          strict=True)):
                 hand_blobs, di, dj = off_face, si, sj
     hand_idx = (di, dj)
 
@@ -1430,6 +1502,12 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                            for h, v in zip(state.hand_areas, views, strict=True))
     memory = remember_face(state, agreed, (views[0].head_area_px, views[1].head_area_px),
                            head_mm, frame)
+    if agreed:
+        shapes = tuple(face_shape(parts[c][0].xs, parts[c][0].ys,
+                                  rig.camera(CAMERAS[c]).project(head_mm[None])[0])
+                       if parts[c][0] is not None and parts[c][0].xs.size else state.face_shapes[c]
+                       for c in range(2))
+        memory = replace(memory, face_shapes=(shapes[0], shapes[1]))
     new_state = replace(memory, head=new_head, hand=new_hand,
                         head_mm=head_mm if np.all(np.isfinite(head_mm)) else state.head_mm,
                         head_frame=frame if np.all(np.isfinite(head_mm)) else state.head_frame,

@@ -264,17 +264,14 @@ def test_a_head_seen_in_one_view_stays_the_head_before_the_views_ever_agree(sett
         assert np.linalg.norm(res.hand_mm - hand) < 30.0
 
 
-def test_a_hand_in_front_of_the_face_is_found_once_the_face_is_taken_out(settings, rig) -> None:
-    # A face learnt by the body template; then a hand, a brighter skin, over its right side:
-    # one skin blob with the face. Taking out the head's skin that looks as the template has it
-    # leaves the hand: a blob at the hand, none at the face's centre.
+def _learnt_face(rig, settings, head, rng):
+    """Per camera an image of a shaded face with eyes at `head` on the grey room, its head
+    point's pixel and the face's mask, and the body templates that have learnt it."""
     import cv2
 
     seg, subject = settings.segment, settings.subject
-    head = np.array([0.0, -150.0, 1800.0])
-    rng = np.random.default_rng(21)
     bg = _image(480, 640)
-    faces, anchors = [], []
+    faces, anchors, masks = [], [], []
     for cam in segmentation.CAMERAS:
         camera = rig.camera(cam)
         u, v = camera.project(head[None])[0]
@@ -288,6 +285,7 @@ def test_a_hand_in_front_of_the_face_is_found_once_the_face_is_taken_out(setting
             cv2.circle(img, (int(u) + dx, int(v) - 8), 3, (40, 50, 70), -1)
         faces.append(img)
         anchors.append(np.array([u, v]))
+        masks.append(face > 0)
     templates = [segmentation.BodyTemplate(), segmentation.BodyTemplate()]
     for _ in range(15):
         for c, cam in enumerate(segmentation.CAMERAS):
@@ -297,6 +295,19 @@ def test_a_hand_in_front_of_the_face_is_found_once_the_face_is_taken_out(setting
             _, templates[c] = segmentation.body_changes(
                 frame, anchors[c], area, templates[c], threshold=seg.body_change_threshold,
                 history=15, stride=3, min_crops=5)
+    return faces, anchors, masks, tuple(templates)
+
+
+def test_a_hand_in_front_of_the_face_is_found_once_the_face_is_taken_out(settings, rig) -> None:
+    # A face learnt by the body template; then a hand, a brighter skin, over its right side:
+    # one skin blob with the face. Taking out the head's skin that looks as the template has it
+    # leaves the hand: a blob at the hand, none at the face's centre.
+    import cv2
+
+    seg, subject = settings.segment, settings.subject
+    head = np.array([0.0, -150.0, 1800.0])
+    rng = np.random.default_rng(21)
+    faces, anchors, _, templates = _learnt_face(rig, settings, head, rng)
     frames, hands = [], []
     for c in range(2):
         img = faces[c].copy()
@@ -308,7 +319,7 @@ def test_a_hand_in_front_of_the_face_is_found_once_the_face_is_taken_out(setting
                                           downsample=seg.downsample, open_cells=True)
                   for f in frames)
     assert [len(b) for b in blobs] == [1, 1]    # face and hand: one blob in each view
-    off = segmentation.blobs_off_the_face(blobs, tuple(frames), head, tuple(templates), rig,
+    off = segmentation.blobs_off_the_face(blobs, tuple(frames), head, templates, rig,
                                           seg, subject)
     assert off is not None
     for c in range(2):
@@ -320,6 +331,55 @@ def test_a_hand_in_front_of_the_face_is_found_once_the_face_is_taken_out(setting
     assert segmentation.blobs_off_the_face(blobs, tuple(frames), head,
                                            (segmentation.BodyTemplate(),) * 2, rig, seg,
                                            subject) is None
+
+
+def test_a_hand_beside_the_face_stays_whole_where_the_face_was_not(settings, rig) -> None:
+    # A hand beside the face, inside the head's outline, as bright as the wall behind it: the
+    # body template cannot tell it from the wall it had there. The face's own shape, from when
+    # it was last whole, can: what lies off it is no face, and the hand stays whole.
+    import cv2
+
+    seg, subject = settings.segment, settings.subject
+    head = np.array([0.0, -150.0, 1800.0])
+    rng = np.random.default_rng(22)
+    faces, anchors, masks, templates = _learnt_face(rig, settings, head, rng)
+    hand_bgr = tuple(float(v) * 1.1 for v in SKIN_BGR)   # the wall's grey level
+    frames, hands, shapes = [], [], []
+    for c in range(2):
+        img = faces[c].copy()
+        hand = np.zeros((480, 640), np.uint8)
+        cv2.ellipse(hand, (int(anchors[c][0]) + 46, int(anchors[c][1])), (12, 18), 0, 0, 360,
+                    1, -1)
+        img[hand > 0] = hand_bgr
+        frames.append(np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8))
+        hands.append(hand > 0)
+        ys, xs = np.nonzero(masks[c])
+        shapes.append(segmentation.face_shape(xs, ys, anchors[c]))
+    blobs = tuple(segmentation.find_blobs(segmentation.skin_mask(f, seg.skin),
+                                          downsample=4, open_cells=True) for f in frames)
+    seg4 = replace(seg, downsample=4)
+    for faces_known, whole in (((None, None), False), (tuple(shapes), True)):
+        off = segmentation.blobs_off_the_face(blobs, tuple(frames), head, templates, rig,
+                                              seg4, subject, faces_known)
+        for c in range(2):
+            k = int(np.argmax(off[c].areas_px))
+            kept = off[c].areas_px[k] / hands[c].sum()
+            assert (kept > 0.9) if whole else (kept < 0.7), (c, kept)
+
+
+def test_a_face_shape_moves_with_the_head_point() -> None:
+    mask = _ellipse(60, 80, (40, 30), (20, 25), 0.0)
+    ys, xs = np.nonzero(mask)
+    shape = segmentation.face_shape(xs + 100, ys + 50, np.array([140.4, 80.2]))
+    placed = segmentation.face_shape_mask(shape, np.array([150.4, 70.2]), (320, 240), margin_px=0)
+    assert placed.sum() == mask.sum()
+    assert np.array_equal(np.argwhere(placed), np.argwhere(mask) + [40, 110])
+    grown = segmentation.face_shape_mask(shape, np.array([150.4, 70.2]), (320, 240), margin_px=3)
+    assert grown[placed].all() and grown.sum() > placed.sum()
+    assert not grown[70 + 30 + 25 + 4, :].any()            # grown by 3 px, not more
+    off_image = segmentation.face_shape_mask(shape, np.array([-500.0, 70.0]), (320, 240),
+                                             margin_px=3)
+    assert not off_image.any()
 
 
 def test_a_hand_off_the_face_must_have_its_usual_area() -> None:
@@ -523,6 +583,25 @@ def test_hand_centre_comes_from_its_own_outline_not_the_sleeve_or_the_wrist() ->
     # A hand in front of the torso: nothing tells sleeve from body, so no fit (centroid).
     ys, xs = np.nonzero(hand)
     assert segmentation.hand_outline_centre(xs, ys, np.ones((h, w), bool)) is None
+
+
+def test_a_hand_partly_behind_the_face_is_whole_by_its_outline(settings) -> None:
+    # A hand beside the face, its inner third behind the face's edge: the skin left once the
+    # face is taken out is 64 % of the usual hand. Its own outline (the edge against the face
+    # left out) is a whole hand. A hand cut short against the background is not whole.
+    h, w = 160, 200
+    seg = settings.segment
+    hand = _ellipse(h, w, (120, 80), (16, 30), 0.0)
+    face = _ellipse(h, w, (78, 80), (40, 50), 0.0)
+    usual = (float(hand.sum()),) * 6
+    piece = hand & ~face
+    blobs = segmentation.find_blobs(piece, downsample=4)
+    k = int(np.argmax(blobs.areas_px))
+    assert not segmentation._usual_area(float(blobs.areas_px[k]), usual)
+    assert segmentation._whole_hand(blobs, k, usual, piece | face, seg)
+    assert not segmentation._whole_hand(blobs, k, usual, piece, seg)   # cut against the room
+    assert not segmentation._whole_hand(blobs, k, usual, piece | face,
+                                        replace(seg, hand_centre="centroid"))
 
 
 def test_a_blob_cut_by_the_border_takes_its_centre_from_the_other_view() -> None:
