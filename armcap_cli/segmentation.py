@@ -1026,18 +1026,24 @@ def _head_pair(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
 def _choose_hand(blobs: tuple[SkinBlobs, SkinBlobs], windows, exclude: tuple[int, int],
                  rig: StereoRig, shoulder_mm: np.ndarray, seg: SegmentSettings,
                  subject: Subject) -> tuple[int, int]:
+    """(left blob, right blob) of the hand, (-1, -1) if none: a hand-shaped pair that
+    triangulates, within arm's reach of a shoulder in `shoulder_mm` ((3,) or (k, 3): where
+    the head might be, each row a shoulder; NaN rows are none), nearest the search windows,
+    or the largest without them."""
     cands = []
     for b, win, ex in zip(blobs, windows, exclude, strict=True):
         sel = shape_fits(b, seg.hand) & in_window(b, *win)
         if ex >= 0:
             sel[ex] = False
         cands.append(np.flatnonzero(sel))
-    if not all(len(c) for c in cands) or not np.all(np.isfinite(shoulder_mm)):
+    shoulders = np.asarray(shoulder_mm, np.float64).reshape(-1, 3)
+    shoulders = shoulders[np.all(np.isfinite(shoulders), axis=1)]
+    if not all(len(c) for c in cands) or not len(shoulders):
         return -1, -1
     i, j = _pair_grid(*cands)
     uv_l, uv_r = blobs[0].centroids_px[i], blobs[1].centroids_px[j]
     tri = triangulation.triangulate(uv_l, uv_r, rig, refine=False)
-    reach = np.linalg.norm(tri.points_mm - shoulder_mm, axis=-1)
+    reach = np.linalg.norm(tri.points_mm[:, None] - shoulders[None], axis=-1).min(axis=1)
     ok = (tri.reproj_px <= seg.pair_max_reproj_px) & (tri.points_mm[:, 2] > 0) \
         & (reach <= subject.upper_arm_mm + subject.forearm_mm + seg.reach_tolerance_mm)
     if not ok.any():
@@ -1363,7 +1369,11 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     hi, hj, head_mm = _choose_head(blobs, head_win, rig, fg, seg, subject, prior)
     head_idx = (hi, hj)
     ref_head = head_mm if np.all(np.isfinite(head_mm)) else state.head_mm
-    shoulder = body.shoulder_from_head(ref_head, subject)
+    # The head pair's centres may be off where the hand meets the face (the view checks below
+    # correct them): a hand within reach of the last agreed head's shoulder is in reach too.
+    shoulder = np.array([body.shoulder_from_head(ref_head, subject),
+                         body.shoulder_from_head(state.agreed_head_mm, subject) if recent
+                         else np.full(3, np.nan)])
     di, dj = _choose_hand(blobs, hand_win, head_idx, rig, shoulder, seg, subject)
     hand_blobs = blobs
     if min(di, dj) < 0 and seg.hand_on_face and seg.body_template \

@@ -298,6 +298,28 @@ def _learnt_face(rig, settings, head, rng):
     return faces, anchors, masks, tuple(templates)
 
 
+def test_a_hand_is_in_reach_of_the_last_agreed_heads_shoulder_too(settings, rig) -> None:
+    # Where the hand meets the face, the head pair's centres may put the head 90 mm too deep
+    # (the view checks correct it later); the shoulder from it puts a hand in front of the
+    # body out of reach. Within reach of the last agreed head's shoulder, it is the hand.
+    seg, subject = settings.segment, settings.subject
+    head = np.array([0.0, -150.0, 2000.0])
+    shoulder = head + np.asarray(subject.shoulder_from_head_mm)
+    reach = subject.upper_arm_mm + subject.forearm_mm
+    hand = shoulder + [0.0, 0.0, -(reach + seg.reach_tolerance_mm - 20.0)]
+    blobs = _disc_blobs(rig, {"left": [hand], "right": [hand]})
+    windows = ((None, np.inf), (None, np.inf))
+    too_deep = shoulder + [0.0, 0.0, 90.0]
+    assert segmentation._choose_hand(blobs, windows, (-1, -1), rig, too_deep, seg,
+                                     subject) == (-1, -1)
+    both = np.array([too_deep, shoulder])
+    assert segmentation._choose_hand(blobs, windows, (-1, -1), rig, both, seg,
+                                     subject) == (0, 0)
+    no_agreed = np.array([too_deep, np.full(3, np.nan)])
+    assert segmentation._choose_hand(blobs, windows, (-1, -1), rig, no_agreed, seg,
+                                     subject) == (-1, -1)
+
+
 def test_a_hand_in_front_of_the_face_is_found_once_the_face_is_taken_out(settings, rig) -> None:
     # A face learnt by the body template; then a hand, a brighter skin, over its right side:
     # one skin blob with the face. Taking out the head's skin that looks as the template has it
