@@ -17,6 +17,8 @@ import yaml
 from armcap_cli import geometry
 from armcap_cli.errors import CalibrationError
 
+CAMERAS = ("left", "right")   # the names `StereoRig.camera` knows
+
 
 def _frozen(a: Any, shape: tuple[int, ...]) -> np.ndarray:
     out = np.array(a, dtype=np.float64).reshape(shape)

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from armcap_cli import geometry
+from armcap_cli.arrays import frozen
 from armcap_cli.errors import StageError
 from armcap_cli.rig import StereoRig
 
@@ -31,12 +32,6 @@ POINTS3D_COLUMNS = ("frame", "head_x", "head_y", "head_z", "head_reproj_px", "ha
                     "hand_z", "hand_reproj_px", "status")
 
 
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.array(a)
-    a.setflags(write=False)
-    return a
-
-
 # ---------------------------------------------------------------------------- core
 
 
@@ -48,8 +43,8 @@ class Triangulated:
     reproj_px: np.ndarray   # (N,) float64 RMS over both views of |projected - observed|, px
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "points_mm", _frozen(self.points_mm))
-        object.__setattr__(self, "reproj_px", _frozen(self.reproj_px))
+        object.__setattr__(self, "points_mm", frozen(self.points_mm))
+        object.__setattr__(self, "reproj_px", frozen(self.reproj_px))
 
 
 def reprojection_error_px(points_mm: np.ndarray, uv_left_px: np.ndarray, uv_right_px: np.ndarray,
@@ -168,7 +163,7 @@ class Points3D:
 
     def __post_init__(self) -> None:
         for name in ("frames", "head_mm", "hand_mm", "head_reproj_px", "hand_reproj_px"):
-            object.__setattr__(self, name, _frozen(getattr(self, name)))
+            object.__setattr__(self, name, frozen(getattr(self, name)))
         object.__setattr__(self, "status", tuple(self.status))
 
     def __len__(self) -> int:

@@ -1,5 +1,5 @@
 """The body template: the torso's own look learnt as it moves with the head, the arm in front of
-it found as what differs (segmentation.body_changes); and how the match scores those pixels."""
+it found as what differs (body_template.body_changes); and how the match scores those pixels."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from armcap_cli import segmentation, tracking
+from armcap_cli import body_template, foreground, tracking
 
 H, W = 240, 320
 TORSO = (slice(60, 220), slice(80, 240))   # rows, columns of the body area (the shirt)
@@ -65,20 +65,20 @@ def _diagonal_sleeve() -> np.ndarray:
     return mask.astype(bool)
 
 
-def _learnt(rng: np.random.Generator, n_frames: int = 20) -> segmentation.BodyTemplate:
+def _learnt(rng: np.random.Generator, n_frames: int = 20) -> body_template.BodyTemplate:
     """A template after `n_frames` of the still torso, swaying by 1 px, with sensor noise."""
-    template = segmentation.BodyTemplate()
+    template = body_template.BodyTemplate()
     for k in range(n_frames):
         dx, dy = SWAY_PX[k % len(SWAY_PX)]
-        _, template = segmentation.body_changes(_bgr(_scene(dx, dy), rng), ANCHOR_PX,
+        _, template = body_template.body_changes(_bgr(_scene(dx, dy), rng), ANCHOR_PX,
                                                 _area(), template, **TEMPLATE)
     return template
 
 
-def _changes(grey: np.ndarray, rng: np.random.Generator, template: segmentation.BodyTemplate,
+def _changes(grey: np.ndarray, rng: np.random.Generator, template: body_template.BodyTemplate,
              anchor_px: np.ndarray = ANCHOR_PX, area: np.ndarray | None = None) -> np.ndarray:
     """The change mask of one frame against `template` (which must already be in use)."""
-    change, _ = segmentation.body_changes(_bgr(grey, rng), anchor_px,
+    change, _ = body_template.body_changes(_bgr(grey, rng), anchor_px,
                                           _area() if area is None else area, template,
                                           **TEMPLATE)
     assert change is not None and change.shape == (H, W) and change.dtype == bool
@@ -92,10 +92,10 @@ def test_nothing_is_known_until_min_crops_crops_are_kept(rng) -> None:
     # One crop every 3rd frame, the first at once: crops at frames 0, 3, 6, 9, 12. The 5th is
     # kept at frame 12 after that frame is judged, so the first answer comes at frame 13;
     # counting frames instead of kept crops would answer at frame 5.
-    template = segmentation.BodyTemplate()
+    template = body_template.BodyTemplate()
     answers = []
     for _ in range(16):
-        change, template = segmentation.body_changes(_bgr(_scene(), rng), ANCHOR_PX, _area(),
+        change, template = body_template.body_changes(_bgr(_scene(), rng), ANCHOR_PX, _area(),
                                                      template, **TEMPLATE)
         answers.append(change is not None)
     assert answers == [False] * 13 + [True] * 3
@@ -104,11 +104,11 @@ def test_nothing_is_known_until_min_crops_crops_are_kept(rng) -> None:
 
 def test_a_still_torso_shows_no_change_through_sway_and_noise(rng) -> None:
     # A pixel's 1 px sway and the check pattern's edges are not change; neither is noise.
-    template = segmentation.BodyTemplate()
+    template = body_template.BodyTemplate()
     area = _area()
     for k in range(20):
         dx, dy = SWAY_PX[k % len(SWAY_PX)]
-        change, template = segmentation.body_changes(_bgr(_scene(dx, dy), rng), ANCHOR_PX,
+        change, template = body_template.body_changes(_bgr(_scene(dx, dy), rng), ANCHOR_PX,
                                                      area, template, **TEMPLATE)
         if change is not None:
             assert change[area].mean() < 0.01, k
@@ -161,7 +161,7 @@ def test_an_arm_passing_while_learning_stays_out_of_the_template(rng) -> None:
     # would keep a dark trail of it.
     logo = _bar(slice(60, 220), slice(150, 162))
     area = _area()
-    template = segmentation.BodyTemplate()
+    template = body_template.BodyTemplate()
     seen = 0
     for k in range(22):
         dx, dy = SWAY_PX[k % len(SWAY_PX)]
@@ -169,7 +169,7 @@ def test_an_arm_passing_while_learning_stays_out_of_the_template(rng) -> None:
         grey = _scene(dx, dy)
         grey[logo] = 200.0
         grey[arm] = 35.0
-        change, template = segmentation.body_changes(_bgr(grey, rng), ANCHOR_PX, area,
+        change, template = body_template.body_changes(_bgr(grey, rng), ANCHOR_PX, area,
                                                      template, **TEMPLATE)
         if change is None:
             continue
@@ -193,8 +193,8 @@ def test_an_arm_passing_while_learning_stays_out_of_the_template(rng) -> None:
 
 def _labels() -> np.ndarray:
     """A 5 px thick arm (1) entering the body area (2) from the left, seen there (3)."""
-    A, B, O, S = (segmentation.SIL_ARM, segmentation.SIL_BODY, segmentation.SIL_OUTSIDE,
-                  segmentation.SIL_ARM_ON_BODY)
+    A, B, O, S = (foreground.SIL_ARM, foreground.SIL_BODY, foreground.SIL_OUTSIDE,
+                  foreground.SIL_ARM_ON_BODY)
     sil = np.full((9, 12), B, np.uint8)
     sil[:, :6] = O
     sil[2:7, :6] = A
@@ -203,7 +203,7 @@ def _labels() -> np.ndarray:
 
 
 def test_arm_seen_on_the_body_scores_like_the_arm_but_never_below_the_body() -> None:
-    assert segmentation.SIL_ARM_ON_BODY == 3
+    assert foreground.SIL_ARM_ON_BODY == 3
     # Soft radius 2.5 px, body 0.5. An arm pixel (1) scores min(1, d / 2.5), d its distance to
     # the background (0); an arm-on-body pixel (3) the same with d its distance to the nearest
     # pixel that is neither 1 nor 3, and at least 0.5. So the arm's own edge row scores 0.4

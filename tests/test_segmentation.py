@@ -12,8 +12,18 @@ import pytest
 from click.testing import CliRunner
 from conftest import write_image
 
+from armcap_cli import (
+    blob_prediction,
+    body_template,
+    face_memory,
+    foreground,
+    pipeline,
+    segmentation,
+    skin_blobs,
+    skin_colour,
+    triangulation,
+)
 from armcap_cli import config as config_mod
-from armcap_cli import pipeline, segmentation, triangulation
 from armcap_cli.cli import main
 from armcap_cli.errors import SessionLayoutError
 from armcap_cli.rig import read_rig
@@ -36,7 +46,7 @@ def test_skin_mask_thresholds_chromaticity_and_darkness(settings) -> None:
     img = np.array([[SKIN_BGR, WALL_BGR, (11, 14, 20), (60, 150, 200), (40, 90, 230)]],
                    np.uint8)
     # skin; grey wall; skin chromaticity but too dark; too green; too red
-    assert segmentation.skin_mask(img, skin).tolist() == [[True, False, False, False, False]]
+    assert skin_colour.skin_mask(img, skin).tolist() == [[True, False, False, False, False]]
 
 
 def test_two_cameras_of_different_white_balance_see_the_same_skin(settings) -> None:
@@ -48,15 +58,15 @@ def test_two_cameras_of_different_white_balance_see_the_same_skin(settings) -> N
     left_bg = np.repeat(np.repeat(rng.integers(40, 230, (12, 16, 3)), 8, 0), 8, 1)
     ratio = np.array([0.95, 1.0, 1.05])   # right / left, B G R
     right_bg = np.clip(left_bg * ratio, 0, 255)
-    gains = segmentation.balance_gains((left_bg.astype(np.uint8), right_bg.astype(np.uint8)),
+    gains = skin_colour.balance_gains((left_bg.astype(np.uint8), right_bg.astype(np.uint8)),
                                        max_gain=skin.balance_max_gain)
     assert gains[0] / gains[1] == pytest.approx(ratio / ratio.mean(), abs=0.01)
     left = np.array([[(120, 145, 185), (155, 165, 200)]], np.float64)   # pale skin, wall
     right = np.clip(np.round(left * ratio), 0, 255).astype(np.uint8)
     left = left.astype(np.uint8)
-    assert segmentation.skin_mask(right, skin).tolist() == [[True, True]]
+    assert skin_colour.skin_mask(right, skin).tolist() == [[True, True]]
     for img, g in ((left, gains[0]), (right, gains[1])):
-        assert segmentation.skin_mask(img, skin, g).tolist() == [[True, False]]
+        assert skin_colour.skin_mask(img, skin, g).tolist() == [[True, False]]
     bgs = segmentation.prepare_backgrounds((left_bg.astype(np.uint8),
                                             right_bg.astype(np.uint8)), settings.segment)
     assert np.allclose([b.gain_bgr for b in bgs], gains)
@@ -74,16 +84,16 @@ def test_a_pale_face_at_the_box_edge_is_learnt_as_skin_and_the_wall_stays_out(se
     red = rng.uniform(178, 192, (30, 30))        # r from ~0.39 to ~0.42 at G 150, B 125
     face = np.stack([np.full((30, 30), 125.0), np.full((30, 30), 150.0), red], axis=-1)
     frame[15:45, 20:50] = np.round(face).astype(np.uint8)
-    default = segmentation.skin_mask(frame, skin)
+    default = skin_colour.skin_mask(frame, skin)
     assert 0.1 < default[15:45, 20:50].mean() < 0.95
-    changed = segmentation.background_difference(frame, bg) > settings.segment.skin_change_threshold
-    box = segmentation.face_skin_box(frame, np.ones(3), np.array([10, 10, 55, 50]), changed, skin)
+    changed = foreground.background_difference(frame, bg) > settings.segment.skin_change_threshold
+    box = skin_colour.face_skin_box(frame, np.ones(3), np.array([10, 10, 55, 50]), changed, skin)
     assert box is not None and box[0] < skin.r_min
     assert box[0] >= skin.r_min - skin.adapt_max_widening
-    learnt = segmentation.skin_mask(frame, segmentation.box_settings(skin, box))
+    learnt = skin_colour.skin_mask(frame, skin_colour.box_settings(skin, box))
     assert learnt[15:45, 20:50].mean() > 0.98
     assert not learnt[:, 50:].any() and not learnt[:15].any()
-    assert segmentation.box_settings(skin, None) is skin
+    assert skin_colour.box_settings(skin, None) is skin
 
 
 def _bgr_of(r: float, g: np.ndarray, c: float = 300.0) -> np.ndarray:
@@ -109,15 +119,15 @@ def test_the_box_never_widens_onto_the_subjects_clothes(settings) -> None:
     for shirt, blocks in ((_bgr_of(0.45, np.full((45, 80), 0.24)), True),
                           (np.full((45, 80, 3), (90.0, 90.0, 90.0)), False)):
         frame[45:90] = np.round(shirt)
-        free = segmentation.face_skin_box(frame, np.ones(3), bbox, changed, skin)
-        guarded = segmentation.face_skin_box(frame, np.ones(3), bbox, changed, skin, clothes)
+        free = skin_colour.face_skin_box(frame, np.ones(3), bbox, changed, skin)
+        guarded = skin_colour.face_skin_box(frame, np.ones(3), bbox, changed, skin, clothes)
         assert free is not None and free[2] < 0.24   # the face alone would take the shirt in
         assert guarded is not None
         if blocks:
             assert guarded[2] == skin.g_min
-            learnt = segmentation.skin_mask(frame, segmentation.box_settings(skin, guarded))
+            learnt = skin_colour.skin_mask(frame, skin_colour.box_settings(skin, guarded))
             assert not learnt[45:].any()
-            assert segmentation.skin_mask(frame, segmentation.box_settings(skin, free))[45:].all()
+            assert skin_colour.skin_mask(frame, skin_colour.box_settings(skin, free))[45:].all()
         else:
             assert guarded[2] == pytest.approx(free[2])
 
@@ -143,15 +153,15 @@ def test_the_box_narrows_towards_the_face_where_the_clothes_are_skin_coloured(se
                      _bgr_of(rng.uniform(0.415, 0.43, (45, 80)), np.full((45, 80), 0.30)),
                      np.full((45, 80, 3), 60.0))
     frame[45:90] = np.round(shirt)
-    assert segmentation.skin_mask(frame, skin)[45:].mean() > 0.4
-    box = segmentation.face_skin_box(frame, np.ones(3), bbox, changed, skin, clothes)
+    assert skin_colour.skin_mask(frame, skin)[45:].mean() > 0.4
+    box = skin_colour.face_skin_box(frame, np.ones(3), bbox, changed, skin, clothes)
     assert box is not None and 0.43 < box[0] < 0.445
-    learnt = segmentation.skin_mask(frame, segmentation.box_settings(skin, box))
+    learnt = skin_colour.skin_mask(frame, skin_colour.box_settings(skin, box))
     assert learnt[45:].mean() < 0.02 and learnt[10:40, 25:55].mean() > 0.9
-    assert np.allclose(segmentation.face_skin_box(frame, np.ones(3), bbox, changed, skin),
+    assert np.allclose(skin_colour.face_skin_box(frame, np.ones(3), bbox, changed, skin),
                        default)
     frame[45:90] = 90
-    assert np.allclose(segmentation.face_skin_box(frame, np.ones(3), bbox, changed, skin,
+    assert np.allclose(skin_colour.face_skin_box(frame, np.ones(3), bbox, changed, skin,
                                                   clothes), default)
 
 
@@ -181,7 +191,7 @@ def _disc_blobs(rig, points_mm: dict[str, list[np.ndarray]], radius_px: int = 16
         for X in points_mm[cam]:
             u, v = rig.camera(cam).project(np.asarray(X, float)[None])[0]
             cv2.circle(mask, (int(round(u)), int(round(v))), radius_px, 1, -1)
-        out.append(segmentation.find_blobs(mask.astype(bool), downsample=4))
+        out.append(skin_blobs.find_blobs(mask.astype(bool), downsample=4))
     return tuple(out)
 
 
@@ -221,7 +231,7 @@ def _person_frames(rig, settings, head_mm, hand_mm, *, faces=(True, True)):
     for c, cam in enumerate(segmentation.CAMERAS):
         camera = rig.camera(cam)
         img = _image(480, 640)
-        torso = segmentation.body_part_mask(head_mm, settings.subject, camera, (640, 480),
+        torso = foreground.body_part_mask(head_mm, settings.subject, camera, (640, 480),
                                             "torso")
         img[torso] = (120, 80, 50)
         for X, seen in ((head_mm, faces[c]), (hand_mm, True)):
@@ -286,13 +296,13 @@ def _learnt_face(rig, settings, head, rng):
         faces.append(img)
         anchors.append(np.array([u, v]))
         masks.append(face > 0)
-    templates = [segmentation.BodyTemplate(), segmentation.BodyTemplate()]
+    templates = [body_template.BodyTemplate(), body_template.BodyTemplate()]
     for _ in range(15):
         for c, cam in enumerate(segmentation.CAMERAS):
             frame = np.clip(faces[c] + rng.normal(0, 2, faces[c].shape), 0, 255).astype(np.uint8)
-            area = segmentation.body_area_mask(head, subject, rig.camera(cam), (640, 480),
+            area = foreground.body_area_mask(head, subject, rig.camera(cam), (640, 480),
                                                margin_px=4)
-            _, templates[c] = segmentation.body_changes(
+            _, templates[c] = body_template.body_changes(
                 frame, anchors[c], area, templates[c], threshold=seg.body_change_threshold,
                 history=15, stride=3, min_crops=5)
     return faces, anchors, masks, tuple(templates)
@@ -337,7 +347,7 @@ def test_a_hand_in_front_of_the_face_is_found_once_the_face_is_taken_out(setting
         cv2.ellipse(img, hand, (17, 22), 20, 0, 360, tuple(1.3 * np.array(SKIN_BGR)), -1)
         frames.append(np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8))
         hands.append(np.array(hand, float))
-    blobs = tuple(segmentation.find_blobs(segmentation.skin_mask(f, seg.skin),
+    blobs = tuple(skin_blobs.find_blobs(skin_colour.skin_mask(f, seg.skin),
                                           downsample=seg.downsample, open_cells=True)
                   for f in frames)
     assert [len(b) for b in blobs] == [1, 1]    # face and hand: one blob in each view
@@ -351,7 +361,7 @@ def test_a_hand_in_front_of_the_face_is_found_once_the_face_is_taken_out(setting
         assert off[c].labels[int(anchors[c][1]) // 8, int(anchors[c][0]) // 8] == 0
     # Until the templates have learnt the face, nothing is taken out.
     assert segmentation.blobs_off_the_face(blobs, tuple(frames), head,
-                                           (segmentation.BodyTemplate(),) * 2, rig, seg,
+                                           (body_template.BodyTemplate(),) * 2, rig, seg,
                                            subject) is None
 
 
@@ -376,8 +386,8 @@ def test_a_hand_beside_the_face_stays_whole_where_the_face_was_not(settings, rig
         frames.append(np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8))
         hands.append(hand > 0)
         ys, xs = np.nonzero(masks[c])
-        shapes.append(segmentation.face_shape(xs, ys, anchors[c]))
-    blobs = tuple(segmentation.find_blobs(segmentation.skin_mask(f, seg.skin),
+        shapes.append(face_memory.face_shape(xs, ys, anchors[c]))
+    blobs = tuple(skin_blobs.find_blobs(skin_colour.skin_mask(f, seg.skin),
                                           downsample=4, open_cells=True) for f in frames)
     seg4 = replace(seg, downsample=4)
     for faces_known, whole in (((None, None), False), (tuple(shapes), True)):
@@ -392,14 +402,14 @@ def test_a_hand_beside_the_face_stays_whole_where_the_face_was_not(settings, rig
 def test_a_face_shape_moves_with_the_head_point() -> None:
     mask = _ellipse(60, 80, (40, 30), (20, 25), 0.0)
     ys, xs = np.nonzero(mask)
-    shape = segmentation.face_shape(xs + 100, ys + 50, np.array([140.4, 80.2]))
-    placed = segmentation.face_shape_mask(shape, np.array([150.4, 70.2]), (320, 240), margin_px=0)
+    shape = face_memory.face_shape(xs + 100, ys + 50, np.array([140.4, 80.2]))
+    placed = face_memory.face_shape_mask(shape, np.array([150.4, 70.2]), (320, 240), margin_px=0)
     assert placed.sum() == mask.sum()
     assert np.array_equal(np.argwhere(placed), np.argwhere(mask) + [40, 110])
-    grown = segmentation.face_shape_mask(shape, np.array([150.4, 70.2]), (320, 240), margin_px=3)
+    grown = face_memory.face_shape_mask(shape, np.array([150.4, 70.2]), (320, 240), margin_px=3)
     assert grown[placed].all() and grown.sum() > placed.sum()
     assert not grown[70 + 30 + 25 + 4, :].any()            # grown by 3 px, not more
-    off_image = segmentation.face_shape_mask(shape, np.array([-500.0, 70.0]), (320, 240),
+    off_image = face_memory.face_shape_mask(shape, np.array([-500.0, 70.0]), (320, 240),
                                              margin_px=3)
     assert not off_image.any()
 
@@ -414,10 +424,10 @@ def test_a_hand_off_the_face_must_have_its_usual_area() -> None:
 
 def test_a_face_off_its_usual_area_in_either_view_is_noticed() -> None:
     usual = ((3600.0,) * 6, (3500.0,) * 6)
-    assert not segmentation.faces_off_usual((3500.0, 3600.0), usual, tolerance=0.2)
-    assert segmentation.faces_off_usual((3600.0, 2700.0), usual, tolerance=0.2)   # hidden
-    assert segmentation.faces_off_usual((5000.0, 3500.0), usual, tolerance=0.2)   # + the hand
-    assert not segmentation.faces_off_usual((5000.0, 3500.0), ((3600.0,) * 3, usual[1]),
+    assert not face_memory.faces_off_usual((3500.0, 3600.0), usual, tolerance=0.2)
+    assert face_memory.faces_off_usual((3600.0, 2700.0), usual, tolerance=0.2)   # hidden
+    assert face_memory.faces_off_usual((5000.0, 3500.0), usual, tolerance=0.2)   # + the hand
+    assert not face_memory.faces_off_usual((5000.0, 3500.0), ((3600.0,) * 3, usual[1]),
                                             tolerance=0.2)   # too little history to tell
 
 
@@ -451,10 +461,10 @@ def test_blobs_measure_area_centroid_and_shape_at_full_resolution() -> None:
     mask[10:30, 20:60] = True        # 20 x 40 rectangle
     mask[60:64, 10:120] = True       # a thin bar
     for f in (1, 4, 8):
-        b = segmentation.find_blobs(mask, downsample=f, min_cell_fill=0.5)
+        b = skin_blobs.find_blobs(mask, downsample=f, min_cell_fill=0.5)
         order = np.argsort(b.areas_px)[::-1]
         rect, bar = order[0], order[1]
-        uv, area = segmentation.refine_centroid(b, rect)
+        uv, area = skin_blobs.refine_centroid(b, rect)
         assert np.allclose(uv, [39.5, 19.5]) and area == 800
         assert b.elongation[rect] == pytest.approx(2.0, rel=0.1)  # coarse cells at the edge
         assert b.fill[rect] == pytest.approx(0.955, abs=0.03)   # a rectangle is ~0.955
@@ -465,11 +475,11 @@ def test_refinement_takes_the_ragged_edge_but_not_a_neighbour() -> None:
     mask = np.zeros((64, 64), bool)
     mask[8:27, 8:27] = True          # ends 3 px into a cell: the coarse grid drops that cell
     mask[8:27, 41:48] = True         # another blob one empty cell away
-    b = segmentation.find_blobs(mask, downsample=8, min_cell_fill=0.5)
+    b = skin_blobs.find_blobs(mask, downsample=8, min_cell_fill=0.5)
     assert len(b) == 2
     big = int(np.argmax(b.areas_px))
     assert b.areas_px[big] == 16 * 16
-    uv, area = segmentation.refine_centroid(b, big)
+    uv, area = skin_blobs.refine_centroid(b, big)
     assert area == 19 * 19 and np.allclose(uv, [17.0, 17.0])
 
 
@@ -477,8 +487,8 @@ def test_relative_intensity_drops_dark_hair_from_the_centroid() -> None:
     mask = np.ones((40, 40), bool)
     lum = np.full((40, 40), 400.0, np.float32)
     lum[:10] = 120.0                 # dark "hair" of skin chromaticity along the top
-    b = segmentation.find_blobs(mask, downsample=4, intensity=lum)
-    uv, area = segmentation.refine_centroid(b, 0, min_relative_intensity=0.5)
+    b = skin_blobs.find_blobs(mask, downsample=4, intensity=lum)
+    uv, area = skin_blobs.refine_centroid(b, 0, min_relative_intensity=0.5)
     assert area == 30 * 40 and uv[1] == pytest.approx(24.5)
 
 
@@ -488,19 +498,19 @@ def test_open_cells_cuts_a_face_from_checks_and_keeps_a_small_hand() -> None:
     mask[48:] = ((yy // 8 + xx // 8) % 2 == 0)   # skin-coloured checks below the chin
     mask[8:48, 40:80] = True                     # a face touching them
     mask[2:18, 100:116] = True                   # a small hand: 2x2 cells, erased by opening
-    plain = segmentation.find_blobs(mask, downsample=8)
-    opened = segmentation.find_blobs(mask, downsample=8, open_cells=True)
+    plain = skin_blobs.find_blobs(mask, downsample=8)
+    opened = skin_blobs.find_blobs(mask, downsample=8, open_cells=True)
     assert plain.areas_px.max() > 2500           # face and checks are one blob
     face = int(np.argmax(opened.areas_px))
-    uv, area = segmentation.refine_centroid(opened, face)
+    uv, area = skin_blobs.refine_centroid(opened, face)
     # The refinement takes the checks right under the chin back (its edge cells): close, not
     # exact; without the opening the face's centre is pulled far down the shirt.
     off = np.linalg.norm(uv - [59.5, 27.5])
     assert abs(area - 1600) < 500 and off < 8
-    uv_plain, _ = segmentation.refine_centroid(plain, int(np.argmax(plain.areas_px)))
+    uv_plain, _ = skin_blobs.refine_centroid(plain, int(np.argmax(plain.areas_px)))
     assert np.linalg.norm(uv_plain - [59.5, 27.5]) > 2 * off
     small = [b for b in range(len(opened)) if opened.centroids_px[b][0] > 100]
-    assert len(small) == 1 and segmentation.refine_centroid(opened, small[0])[1] == 256
+    assert len(small) == 1 and skin_blobs.refine_centroid(opened, small[0])[1] == 256
 
 
 @pytest.mark.parametrize("downsample", [1, 2, 4, 8])
@@ -511,7 +521,7 @@ def test_a_shirts_thin_stripes_never_join_the_face_at_any_downsample(downsample:
     mask[64:, 8:152] = (np.arange(8, 152) % 16 < 3)[None, :]
     mask[16:56, 60:100] = True                   # the face, 40 x 40
     mask[56:64, 64:67] = True                    # a stripe up the neck
-    blobs = segmentation.find_blobs(mask, downsample=downsample, open_cells=True)
+    blobs = skin_blobs.find_blobs(mask, downsample=downsample, open_cells=True)
     face = int(np.argmax(blobs.areas_px))
     x0, y0, x1, y1 = blobs.bboxes_px[face]
     assert y1 <= 72 and 1400 <= blobs.areas_px[face] <= 1800
@@ -522,20 +532,20 @@ def test_a_shirts_thin_stripes_never_join_the_face_at_any_downsample(downsample:
 
 
 def test_predictor_is_exact_on_constant_acceleration_and_widens_after_misses() -> None:
-    t = segmentation.Track2D()
+    t = blob_prediction.Track2D()
     for k in range(3):
         t = t.observed(k, np.array([10.0 + 2.0 * k + 0.5 * k * k, 50.0 - 3.0 * k]))
     assert np.allclose(t.predict(3), [10 + 6 + 4.5, 41.0])
     kw = dict(margin_px=10.0, growth=2.0)
-    centre, half = segmentation.search_window(t, 3, (640, 480), **kw)
+    centre, half = blob_prediction.search_window(t, 3, (640, 480), **kw)
     assert half == 10.0 and np.allclose(centre, [20.5, 41.0])
     halves = []
     for _ in range(6):
         t = t.missed(forget_after=10)
-        halves.append(segmentation.search_window(t, 3, (640, 480), **kw)[1])
+        halves.append(blob_prediction.search_window(t, 3, (640, 480), **kw)[1])
     assert halves[:5] == [20.0, 40.0, 80.0, 160.0, 320.0] and halves[5] == np.inf
-    assert t.missed(forget_after=t.misses + 1) == segmentation.Track2D()   # starts afresh
-    assert segmentation.search_window(segmentation.Track2D(), 0, (640, 480), **kw) == \
+    assert t.missed(forget_after=t.misses + 1) == blob_prediction.Track2D()   # starts afresh
+    assert blob_prediction.search_window(blob_prediction.Track2D(), 0, (640, 480), **kw) == \
         (None, np.inf)
 
 
@@ -547,7 +557,7 @@ def test_background_subtraction_ignores_a_global_brightness_change() -> None:
     bg = rng.integers(60, 200, (60, 80, 3)).astype(np.uint8)
     frame = np.clip(bg.astype(float) * 1.25, 0, 255).astype(np.uint8)
     frame[20:40, 30:50] = (20, 200, 40)
-    fg = segmentation.foreground_mask(frame, bg, threshold=28, closing_kernel_px=5)
+    fg = foreground.foreground_mask(frame, bg, threshold=28, closing_kernel_px=5)
     assert fg[20:40, 30:50].all()
     assert fg.sum() == 400
     naive = np.abs(frame.astype(int) - bg).max(axis=-1) > 28
@@ -563,8 +573,8 @@ def test_a_hand_before_a_panel_of_its_colour_is_kept_by_its_shading(settings) ->
     frame = bg.copy()
     frame[10:30, 20:45] = (88, 115, 163)   # same r, g; at most 22 levels darker
     background = segmentation.prepare_background(bg, settings.segment.skin)
-    diff = segmentation.background_difference(frame, bg)
-    skin = segmentation.skin_mask(frame, settings.segment.skin)
+    diff = foreground.background_difference(frame, bg)
+    skin = skin_colour.skin_mask(frame, settings.segment.skin)
     assert not (diff[10:30, 30:45] > 28).any()   # the silhouette misses it before the panel
     changed = diff > settings.segment.skin_change_threshold
     kept = segmentation.subject_skin(skin, background, changed)
@@ -589,7 +599,7 @@ def test_hand_centre_comes_from_its_own_outline_not_the_sleeve_or_the_wrist() ->
     sleeve[:, :62] = True
     skin = hand & ~sleeve
     ys, xs = np.nonzero(skin)
-    fit = segmentation.hand_outline_centre(xs, ys, skin | sleeve)
+    fit = skin_blobs.hand_outline_centre(xs, ys, skin | sleeve)
     assert np.hypot(xs.mean() - 80, ys.mean() - 60) > 3
     assert fit == pytest.approx(centre, abs=1.0)
     # A strip of bare wrist between sleeve and hand joins the blob: dropped as too thin.
@@ -599,12 +609,12 @@ def test_hand_centre_comes_from_its_own_outline_not_the_sleeve_or_the_wrist() ->
     sleeve2[50:72, :30] = True
     skin = hand | wrist
     ys, xs = np.nonzero(skin)
-    fit = segmentation.hand_outline_centre(xs, ys, skin | sleeve2)
+    fit = skin_blobs.hand_outline_centre(xs, ys, skin | sleeve2)
     assert np.hypot(xs.mean() - 80, ys.mean() - 60) > 3
     assert fit == pytest.approx(centre, abs=1.0)
     # A hand in front of the torso: nothing tells sleeve from body, so no fit (centroid).
     ys, xs = np.nonzero(hand)
-    assert segmentation.hand_outline_centre(xs, ys, np.ones((h, w), bool)) is None
+    assert skin_blobs.hand_outline_centre(xs, ys, np.ones((h, w), bool)) is None
 
 
 def test_a_hand_partly_behind_the_face_is_whole_by_its_outline(settings) -> None:
@@ -617,7 +627,7 @@ def test_a_hand_partly_behind_the_face_is_whole_by_its_outline(settings) -> None
     face = _ellipse(h, w, (78, 80), (40, 50), 0.0)
     usual = (float(hand.sum()),) * 6
     piece = hand & ~face
-    blobs = segmentation.find_blobs(piece, downsample=4)
+    blobs = skin_blobs.find_blobs(piece, downsample=4)
     k = int(np.argmax(blobs.areas_px))
     assert not segmentation._usual_area(float(blobs.areas_px[k]), usual)
     assert segmentation._whole_hand(blobs, k, usual, piece | face, seg)
@@ -632,49 +642,49 @@ def test_a_blob_cut_by_the_border_takes_its_centre_from_the_other_view() -> None
     other_uv, other_ext = np.array([50.0, 30.0]), np.array([30.0, 20.0, 69.0, 40.0])
     cut_ext = np.array([75.0, 22.0, 99.0, 42.0])
     cut_uv = np.array([87.0, 32.0])
-    fixed = segmentation.complete_cut_centre(cut_uv, cut_ext, other_uv, other_ext, (100, 60))
+    fixed = skin_blobs.complete_cut_centre(cut_uv, cut_ext, other_uv, other_ext, (100, 60))
     assert fixed == pytest.approx([75.0 + 20.0, 32.0])
     # Not cut, or cut in both views: the centroid stays.
-    assert segmentation.complete_cut_centre(other_uv, other_ext, cut_uv, cut_ext, (100, 60)) \
+    assert skin_blobs.complete_cut_centre(other_uv, other_ext, cut_uv, cut_ext, (100, 60)) \
         == pytest.approx(other_uv)
-    assert segmentation.complete_cut_centre(cut_uv, cut_ext, cut_uv, cut_ext, (100, 60)) \
+    assert skin_blobs.complete_cut_centre(cut_uv, cut_ext, cut_uv, cut_ext, (100, 60)) \
         == pytest.approx(cut_uv)
     # Cut on the same side in both views (a hand below the bottom of both images): the view
     # that sees less of it takes the other's offset from the inner edge, so both name the same
     # point of the hand; the one that sees more keeps its centroid.
     more_uv, more_ext = np.array([30.0, 50.0]), np.array([20.0, 35.0, 40.0, 59.0])
     less_uv, less_ext = np.array([60.0, 54.0]), np.array([50.0, 48.0, 70.0, 59.0])
-    assert segmentation.complete_cut_centre(less_uv, less_ext, more_uv, more_ext, (100, 60)) \
+    assert skin_blobs.complete_cut_centre(less_uv, less_ext, more_uv, more_ext, (100, 60)) \
         == pytest.approx([60.0, 48.0 + 15.0])
-    assert segmentation.complete_cut_centre(more_uv, more_ext, less_uv, less_ext, (100, 60)) \
+    assert skin_blobs.complete_cut_centre(more_uv, more_ext, less_uv, less_ext, (100, 60)) \
         == pytest.approx(more_uv)
     # Cut on opposite sides (the top in one view, the bottom in the other): both stay.
     top_ext = np.array([50.0, 0.0, 70.0, 10.0])
-    assert segmentation.complete_cut_centre(np.array([60.0, 5.0]), top_ext, more_uv, more_ext,
+    assert skin_blobs.complete_cut_centre(np.array([60.0, 5.0]), top_ext, more_uv, more_ext,
                                             (100, 60)) == pytest.approx([60.0, 5.0])
     # Touching the border but as long as the whole one (here it took in something else, 30 px
     # more above): nothing was cut, the centroid stays.
     long_ext = np.array([50.0, 0.0, 99.0, 40.0])
-    assert segmentation.complete_cut_centre(cut_uv, long_ext, other_uv, other_ext, (100, 60)) \
+    assert skin_blobs.complete_cut_centre(cut_uv, long_ext, other_uv, other_ext, (100, 60)) \
         == pytest.approx(cut_uv)
 
 
 def test_silhouette_values_roi_and_body_area(settings, rig) -> None:
     head = np.array([0.0, -150.0, 1600.0])
     cam = rig.camera("left")
-    area = segmentation.body_area_mask(head, settings.subject, cam, rig.image_size_px,
+    area = foreground.body_area_mask(head, settings.subject, cam, rig.image_size_px,
                                        margin_px=2)
     u, v = cam.project(head + [0, 400, 0])   # the chest
     assert area[int(v), int(u)]
     hand = np.array([-400.0, -100.0, 1300.0])
     shoulder = head + np.array(settings.subject.shoulder_from_head_mm)
-    roi = segmentation.arm_roi(shoulder, hand, settings.subject, cam, rig.image_size_px,
+    roi = foreground.arm_roi(shoulder, hand, settings.subject, cam, rig.image_size_px,
                                margin_mm=100)
     for p in (shoulder, hand):
         pu, pv = cam.project(p)
         assert roi[0] <= pu < roi[2] and roi[1] <= pv < roi[3]
     fg = np.ones(area.shape, bool)
-    sil = segmentation.arm_silhouette(fg, area, roi)
+    sil = foreground.arm_silhouette(fg, area, roi)
     assert set(np.unique(sil)) == {0, 1, 2}
     assert sil[int(v), int(u)] == 2
     assert not sil[:, : roi[0]].any() and not sil[roi[3]:].any()
@@ -726,7 +736,7 @@ def test_sample_session_artefacts(sample_run) -> None:
     values = set(np.unique(sil.mask(40, "left")))
     assert {0, 1, 2} <= values <= {0, 1, 2, 3}
     # Frame 71 has the hand in front of the torso: the body template sees it there.
-    assert (sil.mask(71, "left") == segmentation.SIL_ARM_ON_BODY).any()
+    assert (sil.mask(71, "left") == foreground.SIL_ARM_ON_BODY).any()
     assert (out / "config.used.yaml").exists()
 
 

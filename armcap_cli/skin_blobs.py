@@ -1,0 +1,306 @@
+"""Skin blobs (paper 3.1): connected components of a skin mask on a downsampled grid, their shape
+against a head or a hand, and each chosen blob measured at full resolution: its pixels, centre of
+mass, the centre of a hand's own outline, and the centre of a blob cut by the image border."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from armcap_cli.arrays import frozen
+from armcap_cli.config import BlobShape
+
+
+@dataclass(frozen=True)
+class SkinBlobs:
+    """Coherent skin blobs of one image, labelled on a grid downsampled by `downsample`."""
+
+    mask: np.ndarray          # (H, W) bool full-resolution skin mask
+    labels: np.ndarray        # (h, w) int32 coarse labels, 0 = no blob, b + 1 = blob b
+    downsample: int
+    areas_px: np.ndarray      # (B,) float64 full-resolution skin pixels of each blob
+    centroids_px: np.ndarray  # (B, 2) float64 full-resolution centre of mass (u, v)
+    bboxes_px: np.ndarray     # (B, 4) int64 x0, y0, x1, y1 (exclusive), full resolution
+    elongation: np.ndarray    # (B,) float64 ratio of principal axes, >= 1
+    fill: np.ndarray          # (B,) float64 area / area of the moment ellipse, ~1 for an ellipse
+    intensity: np.ndarray     # (H, W) float32 R+G+B of the image, for the refinement
+    skin_cells: np.ndarray    # (h, w) bool coarse cells that were skin before any opening
+
+    def __post_init__(self) -> None:
+        for name in ("mask", "labels", "areas_px", "centroids_px", "bboxes_px", "elongation",
+                     "fill", "intensity", "skin_cells"):
+            object.__setattr__(self, name, frozen(getattr(self, name)))
+
+    def __len__(self) -> int:
+        return len(self.areas_px)
+
+
+def _coarse(mask: np.ndarray, factor: int, min_cell_fill: float) -> np.ndarray:
+    h, w = mask.shape
+    hc, wc = -(-h // factor), -(-w // factor)
+    padded = np.zeros((hc * factor, wc * factor), np.float32)
+    padded[:h, :w] = mask
+    frac = padded.reshape(hc, factor, wc, factor).mean(axis=(1, 3))
+    return frac >= min_cell_fill
+
+
+def _connected_components(binary: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+    """8-connected labels of a bool image: (count without background, labels, stats)."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(binary.astype(np.uint8),
+                                                           connectivity=8, ltype=cv2.CV_32S)
+    return n - 1, labels, stats[1:]
+
+
+# See `find_blobs`: at downsample 4 and 8 the cross is 3x3 cells.
+_OPEN_PX = 4.0
+
+
+def find_blobs(mask: np.ndarray, *, downsample: int, min_cell_fill: float = 0.5,
+               open_cells: bool = False, intensity: np.ndarray | None = None) -> SkinBlobs:
+    """Label skin blobs on the mask shrunk by `downsample` (a cell is skin when at least
+    `min_cell_fill` of its pixels are), then measure each at full resolution.
+
+    `intensity` (H, W) is R+G+B of the image (for `refine_centroid`); all ones if not given.
+    """
+    f = int(downsample)
+    coarse = skin_cells = _coarse(mask, f, min_cell_fill)
+    if open_cells:
+        # A morphological opening with a cross on the coarse grid: single cells and diagonal
+        # chains (a skin-coloured check or stripe of a shirt, noise) go, a face or hand stays.
+        # A component the opening erases completely (a small, far hand) comes back whole. The
+        # cross spans about `_OPEN_PX` full-resolution px either side whatever the downsample:
+        # on a finer grid a 3x3 cross keeps a shirt's 3 px stripes, which join face and hand.
+        r = max(1, int(round(_OPEN_PX / f)))
+        cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (2 * r + 1, 2 * r + 1))
+        opened = cv2.morphologyEx(coarse.astype(np.uint8), cv2.MORPH_OPEN, cross).astype(bool)
+        n0, lab0, _ = _connected_components(coarse)
+        survived = np.zeros(n0 + 1, bool)
+        survived[np.unique(lab0[opened])] = True
+        survived[0] = True  # label 0 is "no skin"
+        coarse = opened | ~survived[lab0]
+    n, labels, stats = _connected_components(coarse)
+    h, w = mask.shape
+    ys, xs = np.nonzero(mask)
+    lab = labels[ys // f, xs // f]
+    keep = lab > 0
+    ys, xs, lab = ys[keep].astype(np.float64), xs[keep].astype(np.float64), lab[keep] - 1
+    cnt = np.bincount(lab, minlength=n).astype(np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mx = np.bincount(lab, xs, minlength=n) / cnt
+        my = np.bincount(lab, ys, minlength=n) / cnt
+        dx, dy = xs - mx[lab], ys - my[lab]
+        sxx = np.bincount(lab, dx * dx, minlength=n) / cnt + 1.0 / 12.0  # a pixel has extent
+        syy = np.bincount(lab, dy * dy, minlength=n) / cnt + 1.0 / 12.0
+        sxy = np.bincount(lab, dx * dy, minlength=n) / cnt
+    tr, det = sxx + syy, sxx * syy - sxy * sxy
+    disc = np.sqrt(np.maximum(tr * tr / 4.0 - det, 0.0))
+    l1, l2 = tr / 2.0 + disc, np.maximum(tr / 2.0 - disc, 1e-9)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        elong = np.sqrt(l1 / l2)
+        # A uniform ellipse with semi-axes a, b has moment eigenvalues a^2/4, b^2/4.
+        fill = cnt / (4.0 * np.pi * np.sqrt(l1 * l2))
+    x0, y0 = stats[:, cv2.CC_STAT_LEFT] * f, stats[:, cv2.CC_STAT_TOP] * f
+    x1 = np.minimum((stats[:, cv2.CC_STAT_LEFT] + stats[:, cv2.CC_STAT_WIDTH]) * f, w)
+    y1 = np.minimum((stats[:, cv2.CC_STAT_TOP] + stats[:, cv2.CC_STAT_HEIGHT]) * f, h)
+    empty = cnt == 0
+    if intensity is None:
+        intensity = np.ones(mask.shape, np.float32)
+    return SkinBlobs(mask, labels, f, cnt, np.stack([mx, my], axis=-1).reshape(n, 2),
+                     np.stack([x0, y0, x1, y1], axis=-1).astype(np.int64).reshape(n, 4),
+                     np.where(empty, np.inf, elong), np.where(empty, 0.0, fill),
+                     intensity.astype(np.float32, copy=False), skin_cells)
+
+
+def shape_fits(blobs: SkinBlobs, shape: BlobShape) -> np.ndarray:
+    """(B,) bool: blobs whose full-resolution area, elongation and fill fit `shape`."""
+    return ((blobs.areas_px >= shape.min_area_px) & (blobs.areas_px <= shape.max_area_px)
+            & (blobs.elongation <= shape.max_elongation) & (blobs.fill >= shape.min_fill))
+
+
+@dataclass(frozen=True)
+class BlobPart:
+    """One blob's full-resolution pixels (see `blob_pixels`) and what is measured from them."""
+
+    xs: np.ndarray          # (N,) int64
+    ys: np.ndarray          # (N,) int64
+    uv_px: np.ndarray       # (2,) centre of mass
+    area_px: float
+    extent_px: np.ndarray   # (4,) float64 u0, v0, u1, v1 (inclusive)
+
+
+def measure_part(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
+                 ) -> BlobPart:
+    """The pixels of blob `index` in its window, gathered once, with their centre of mass, area
+    and extent; without any (all too dark), the coarse blob's centroid, area and box."""
+    xs, ys = blob_pixels(blobs, index, min_relative_intensity=min_relative_intensity)
+    if ys.size == 0:
+        x0, y0, x1, y1 = blobs.bboxes_px[index]
+        return BlobPart(xs, ys, blobs.centroids_px[index].copy(), float(blobs.areas_px[index]),
+                        np.array([x0, y0, x1 - 1, y1 - 1], np.float64))
+    return BlobPart(xs, ys, np.array([xs.mean(), ys.mean()]), float(ys.size),
+                    np.array([xs.min(), ys.min(), xs.max(), ys.max()], np.float64))
+
+
+def refine_centroid(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
+                    ) -> tuple[np.ndarray, float]:
+    """Centre of mass (2,) px and area px of blob `index` at full resolution in its window
+    (see `blob_pixels`)."""
+    part = measure_part(blobs, index, min_relative_intensity=min_relative_intensity)
+    return part.uv_px, part.area_px
+
+
+def hand_outline_centre(xs: np.ndarray, ys: np.ndarray, foreground: np.ndarray, *,
+                        min_true_edge: float = 0.4) -> np.ndarray | None:
+    """(2,) the centre of the ellipse fitted to a hand blob's own outline, or None (see
+    `hand_outline`)."""
+    fit = hand_outline(xs, ys, foreground, min_true_edge=min_true_edge)
+    return None if fit is None else fit[0]
+
+
+def hand_outline(xs: np.ndarray, ys: np.ndarray, foreground: np.ndarray, *,
+                 min_true_edge: float = 0.4) -> tuple[np.ndarray, float] | None:
+    """((2,) centre, area px) of the ellipse fitted to a hand blob's own outline, or None.
+
+    Two things take pixels from a hand blob, differently in each view, and so move its centre
+    of mass by a different amount in each: the sleeve (or the image border) hiding its wrist
+    end, and the strip of bare wrist the sleeve leaves, which the blob takes in. Across a stereo
+    pair a few pixels of that become centimetres in depth. The outline tells them apart: where
+    the blob meets the background, its edge is the hand's own; where it meets other foreground
+    (the sleeve, the arm) or the image border, the edge is an occluder's. The hand is the blob's
+    thick end: an opening with a disc of half its largest inscribed radius drops a thinner wrist
+    strip. An ellipse fitted to the own-edge points of what remains has the hand's centre.
+
+    `foreground` (H, W) bool is the silhouette before masking. None when less than
+    `min_true_edge` of the outline is the hand's own (a hand in front of the torso: nothing
+    tells the sleeve from the body behind), for too few pixels, or for an implausible fit.
+    """
+    if xs.size < 30:
+        return None
+    h_img, w_img = foreground.shape
+    span = max(xs.max() - xs.min(), ys.max() - ys.min()) + 1
+    pad = 3 + int(span) // 2   # room for the part of the hand under the sleeve
+    x0, y0 = int(xs.min()) - pad, int(ys.min()) - pad
+    w, h = int(xs.max()) + pad + 1 - x0, int(ys.max()) + pad + 1 - y0
+    blob = np.zeros((h, w), np.uint8)
+    blob[ys - y0, xs - x0] = 1
+    blob = cv2.morphologyEx(blob, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    radius = float(cv2.distanceTransform(blob, cv2.DIST_L2, 3).max())
+    k = 2 * int(round(0.5 * radius)) + 1
+    if k >= 3:
+        hand = cv2.morphologyEx(blob, cv2.MORPH_OPEN,
+                                cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(hand, connectivity=8)
+        if n < 2:
+            return None
+        hand = (lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
+    else:
+        hand = blob
+    contours, _ = cv2.findContours(hand, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    edge = max(contours, key=len).reshape(-1, 2) + [x0, y0]  # (N, 2) x, y image px
+    # The foreground around the window that is not this blob: occluders (and the body).
+    gx0, gy0 = max(x0, 0), max(y0, 0)
+    gx1, gy1 = min(x0 + w, w_img), min(y0 + h, h_img)
+    other = np.ones((h, w), np.uint8)  # outside the image counts as an occluder
+    other[gy0 - y0:gy1 - y0, gx0 - x0:gx1 - x0] = foreground[gy0:gy1, gx0:gx1]
+    other &= 1 - blob
+    seen = other | blob   # foreground: the hand, or something that may hide it
+    other = cv2.dilate(other, np.ones((5, 5), np.uint8))
+    own = other[edge[:, 1] - y0, edge[:, 0] - x0] == 0
+    if own.mean() < min_true_edge or own.sum() < 12:
+        return None
+    (cx, cy), (d1, d2), angle = cv2.fitEllipseAMS(edge[own].astype(np.float32))
+    if not (np.isfinite(cx) and np.isfinite(cy) and np.isfinite(d1) and np.isfinite(d2)) \
+            or max(d1, d2) > 2.5 * span or min(d1, d2) < 2:
+        return None
+    # A fit to a few arcs can go anywhere (a sleeve's skin-coloured checks joined to the blob
+    # give it edges of their own): the ellipse must hold the hand and lie on foreground.
+    fitted = np.zeros((h, w), np.uint8)
+    cv2.ellipse(fitted, ((cx - x0, cy - y0), (d1, d2), angle), 1, thickness=-1)
+    area = int(fitted.sum())
+    if area == 0 or (fitted & hand).sum() < 0.85 * hand.sum() \
+            or (fitted & seen).sum() < 0.9 * area:
+        return None
+    return np.array([cx, cy]), float(area)
+
+
+def blob_cells_of(blobs: SkinBlobs, index: int, *, grow: int = 0) -> np.ndarray:
+    """(H, W) bool: the full-resolution area of blob `index`'s coarse cells, grown by `grow`
+    cells."""
+    cells = (blobs.labels == index + 1).astype(np.uint8)
+    if grow > 0:
+        cells = cv2.dilate(cells, np.ones((2 * grow + 1, 2 * grow + 1), np.uint8))
+    f = blobs.downsample
+    h, w = blobs.mask.shape
+    return np.repeat(np.repeat(cells.astype(bool), f, axis=0), f, axis=1)[:h, :w]
+
+
+def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Full-resolution skin pixels (xs, ys) (N,) int64 of blob `index` in its window.
+
+    The window is the blob's box grown by one coarse cell; it takes the skin pixels of the
+    blob's cells and of the empty cells around them (the blob's ragged edge, which the coarse
+    grid dropped), never those of another blob. Pixels darker than `min_relative_intensity`
+    times the blob's median R+G+B are left out: dark hair has the chromaticity of skin, and
+    only its darkness relative to the face tells it apart.
+    """
+    f = blobs.downsample
+    h, w = blobs.mask.shape
+    x0, y0, x1, y1 = (int(v) for v in blobs.bboxes_px[index])
+    cx0, cy0 = max(x0 // f - 1, 0), max(y0 // f - 1, 0)
+    cx1 = min(-(-x1 // f) + 1, blobs.labels.shape[1])
+    cy1 = min(-(-y1 // f) + 1, blobs.labels.shape[0])
+    lab = blobs.labels[cy0:cy1, cx0:cx1]
+    own = (lab == index + 1).astype(np.uint8)
+    # Empty neighbours include cells the opening removed: the corners of a face go with them.
+    grown = cv2.dilate(own, np.ones((3, 3), np.uint8)).astype(bool) & ((lab == 0) | (own > 0))
+    cells = np.repeat(np.repeat(grown, f, axis=0), f, axis=1)
+    fy0, fx0 = cy0 * f, cx0 * f
+    fy1, fx1 = min(cy1 * f, h), min(cx1 * f, w)
+    sel = cells[: fy1 - fy0, : fx1 - fx0] & blobs.mask[fy0:fy1, fx0:fx1]
+    if min_relative_intensity > 0 and sel.any():
+        lum = blobs.intensity[fy0:fy1, fx0:fx1]
+        sel &= lum >= min_relative_intensity * float(np.median(lum[sel]))
+    ys, xs = np.nonzero(sel)
+    return xs.astype(np.int64) + fx0, ys.astype(np.int64) + fy0
+
+
+def complete_cut_centre(uv_px: np.ndarray, extent_px: np.ndarray, other_uv_px: np.ndarray,
+                        other_extent_px: np.ndarray, image_size_px: tuple[int, int]
+                        ) -> np.ndarray:
+    """(2,) centre of a blob the image border cuts, from the same blob whole in the other view.
+
+    The centroid of what is left inside the image lies off the object's centre, towards the
+    inside; across a stereo pair that becomes a depth error of decimetres. The edge of the blob
+    away from the border is a true edge of the object (a hand's wrist at the cuff), and the
+    other view shows how far the centre lies from that edge. The offset is taken as it is: a
+    stereo pair sees the object from about the same distance with about the same focal length
+    (scaling it by the extents across the cut was worse: the cut narrows the blob too). An axis
+    cut on both sides, or where the cut blob is no shorter than the other view's, keeps the
+    centroid.
+
+    Cut on the same side in both views (a hand below the bottom of both images), neither view
+    has the centre; the two centroids would then lie on different points of the hand, and the
+    pair would not triangulate (8-11 px of reprojection error). The view that sees less of it
+    takes the other's offset from the inner edge: both then name the same point of the hand, a
+    little inside its centre. An axis cut on opposite sides in the two views keeps both.
+    """
+    w, h = image_size_px
+    out = np.array(uv_px, np.float64)
+    size = (w, h)
+    for a in range(2):
+        lo, hi = extent_px[a] <= 0, extent_px[a + 2] >= size[a] - 1
+        other_lo, other_hi = other_extent_px[a] <= 0, other_extent_px[a + 2] >= size[a] - 1
+        if lo == hi or ((other_lo or other_hi) and (other_lo, other_hi) != (lo, hi)):
+            continue
+        if extent_px[a + 2] - extent_px[a] >= other_extent_px[a + 2] - other_extent_px[a]:
+            # As long as the whole one: the border took nothing (the blob only touches it), or
+            # the blob has taken in something else (skin-coloured checks of the sleeve).
+            continue
+        if hi:
+            out[a] = extent_px[a] + (other_uv_px[a] - other_extent_px[a])
+        else:
+            out[a] = extent_px[a + 2] - (other_extent_px[a + 2] - other_uv_px[a])
+    return out

@@ -1,0 +1,185 @@
+"""Skin colour (paper 3.1): chromaticities r, g of a frame, the skin mask inside an (r, g) box,
+the two cameras brought to a common colour response, and the box learnt from the subject's face
+without taking in the clothes."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from armcap_cli.config import SkinSettings
+
+
+def chromaticity(frame_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Chromatic colours r = R/c, g = G/c and the intensity c = R+G+B, each (H, W) float32."""
+    f = frame_bgr.astype(np.float32)
+    c = f[..., 0] + f[..., 1] + f[..., 2]
+    inv = 1.0 / np.maximum(c, 1.0)
+    return f[..., 2] * inv, f[..., 1] * inv, c
+
+
+def balance_gains(backgrounds_bgr: tuple[np.ndarray, np.ndarray], *, max_gain: float,
+                  min_intensity: float = 90.0) -> np.ndarray:
+    """(2, 3) per-camera channel gains (B, G, R) that bring both cameras of a pair to their common
+    colour response (the geometric middle of the two), from the empty room each sees.
+
+    Two cameras differ in white balance by a gain per channel. Both look at the same room from
+    nearby viewpoints, so the distribution of each channel over the room is about the same up
+    to that gain: the gain is the median, over the 10th..90th percentiles, of the right/left
+    ratio of each channel's percentile (dark and saturated pixels left out). Overall brightness
+    is removed (the gains' mean is 1): only colour matters to the skin box. Each gain is held
+    within [1 / `max_gain`, `max_gain`]: a pair that sees very different parts of a room must
+    not be pushed further than real white balance errors go.
+    """
+    qs = np.linspace(10.0, 90.0, 17)
+    per = []
+    for b in backgrounds_bgr:
+        f = b.reshape(-1, 3).astype(np.float32)
+        ok = (f.sum(axis=1) >= min_intensity) & (f.max(axis=1) < 250)
+        if ok.sum() < 100:
+            return np.ones((2, 3))
+        per.append(np.percentile(f[ok], qs, axis=0))
+    ratio = np.median(per[1] / np.maximum(per[0], 1.0), axis=0)   # right / left per channel
+    ratio = ratio / ratio.mean()
+    half = np.clip(np.sqrt(ratio), 1.0 / max_gain, max_gain)
+    gains = np.stack([half, 1.0 / half])
+    return gains / gains.mean(axis=1, keepdims=True)
+
+
+def frame_intensity(frame_bgr: np.ndarray) -> np.ndarray:
+    """(H, W) float32 R+G+B."""
+    return frame_bgr.astype(np.float32).sum(axis=-1)
+
+
+def skin_mask(frame_bgr: np.ndarray, skin: SkinSettings, gain_bgr: np.ndarray | None = None
+              ) -> np.ndarray:
+    """(H, W) bool: pixels whose chromatic (r, g) fall inside the skin box (paper 3.1).
+
+    `gain_bgr` (3,) multiplies the channels first (`balance_gains`: the box then applies in the
+    pair's common colour response). Pixels with R+G+B below `skin.min_intensity` are never
+    skin: there the chromaticity is dominated by noise.
+    """
+    if gain_bgr is not None:
+        frame_bgr = frame_bgr.astype(np.float32) * np.asarray(gain_bgr, np.float32)
+    r, g, c = chromaticity(frame_bgr)
+    return ((r >= skin.r_min) & (r <= skin.r_max) & (g >= skin.g_min) & (g <= skin.g_max)
+            & (c >= skin.min_intensity))
+
+
+# An edge of the skin box moves out only where it cuts off more than this share of the face,
+# and only where it takes in less than this share of the subject's clothes.
+_FACE_CUT_FRACTION = 0.1
+
+
+_CLOTHES_MAX_FRACTION = 0.02
+
+
+# Where more than this share of the clothes is skin-coloured, an edge moves in to the face's
+# `_FACE_KEEP_PERCENTILE` (less `_NARROW_MARGIN`) if that halves the share.
+_CLOTHES_NARROW_FRACTION = 0.05
+
+
+_FACE_KEEP_PERCENTILE = 5.0
+
+
+_NARROW_MARGIN = 0.005
+
+
+def box_settings(skin: SkinSettings, box: np.ndarray | None) -> SkinSettings:
+    """`skin` with its chromaticity box replaced by `box` (r_min, r_max, g_min, g_max)."""
+    if box is None:
+        return skin
+    r0, r1, g0, g1 = (float(v) for v in box)
+    return replace(skin, r_min=r0, r_max=r1, g_min=g0, g_max=g1)
+
+
+def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarray,
+                  changed: np.ndarray, skin: SkinSettings, clothes: np.ndarray | None = None
+                  ) -> np.ndarray | None:
+    """(4,) r_min, r_max, g_min, g_max fitted to the subject's own face, or None.
+
+    The face is the head blob's box; its pixels are those that changed from the background,
+    are bright enough (`min_intensity`, and `min_relative_intensity` x their median: not hair)
+    and whose balanced chromaticity lies within the default box widened by
+    `skin.adapt_max_widening` on every side. The fitted box is their 5th..95th percentiles grown
+    by `skin.adapt_margin`. An edge of the default box moves out to that only where it cuts off
+    more than `_FACE_CUT_FRACTION` of the face's pixels, and never beyond the widened box. Pale
+    or dark skin near an edge of the default box is then all skin; elsewhere the box stays the
+    default (narrowing it to the face cost the head's centre its shaded rim, and widening an edge
+    for a face's few outliers let neighbouring skin-coloured pixels join the face).
+
+    `clothes` (H, W) bool marks pixels of the subject's clothes (the torso below the face: its
+    collar is in the face's box too). An edge never moves out where that would make more than
+    `_CLOTHES_MAX_FRACTION` of them skin: a maroon shirt lies just beyond g_min, and the shaded
+    chin or the collar in the face's box would otherwise take the box out to it, the shirt would
+    join the face, and the head would be lost. Where more than `_CLOTHES_NARROW_FRACTION` of
+    the clothes lie inside the box (skin-coloured stripes), an edge moves in to the face's
+    `_FACE_KEEP_PERCENTILE` where that halves their share.
+    """
+    x0, y0, x1, y1 = (int(v) for v in bbox_px)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    patch = frame_bgr[y0:y1, x0:x1].astype(np.float32) * np.asarray(gain_bgr, np.float32)
+    r, g, c = chromaticity(patch)
+    w = skin.adapt_max_widening
+    lim = np.array([skin.r_min - w, skin.r_max + w, skin.g_min - w, skin.g_max + w])
+    sel = ((r >= lim[0]) & (r <= lim[1]) & (g >= lim[2]) & (g <= lim[3])
+           & (c >= skin.min_intensity) & changed[y0:y1, x0:x1])
+    if sel.sum() < 50:
+        return None
+    sel &= c >= skin.min_relative_intensity * float(np.median(c[sel]))
+    if sel.sum() < 50:
+        return None
+    rs, gs = r[sel], g[sel]
+    m, cut = skin.adapt_margin, _FACE_CUT_FRACTION
+    default = np.array([skin.r_min, skin.r_max, skin.g_min, skin.g_max], np.float64)
+    out = default.copy()
+    for k, (v, lo) in enumerate(((rs, True), (rs, False), (gs, True), (gs, False))):
+        edge = out[k]
+        if lo and np.mean(v < edge) > cut:
+            out[k] = max(float(np.percentile(v, 5.0)) - m, lim[k])
+        elif not lo and np.mean(v > edge) > cut:
+            out[k] = min(float(np.percentile(v, 95.0)) + m, lim[k])
+    cloth = None if clothes is None else \
+        _clothes_colours(frame_bgr, gain_bgr, clothes, skin.min_intensity)
+    if cloth is None:
+        return out
+    for k in np.flatnonzero(out != default):
+        trial = default.copy()
+        trial[k] = out[k]
+        if _in_box(*cloth, trial).mean() > _CLOTHES_MAX_FRACTION:
+            out[k] = default[k]
+    # Clothes of skin colour (a shirt's pink stripes): an edge moves in towards the face where
+    # that takes most of the clothes out and leaves the face whole.
+    worn = _in_box(*cloth, out).mean()
+    if worn > _CLOTHES_NARROW_FRACTION:
+        q = _FACE_KEEP_PERCENTILE
+        for k, (v, lo) in enumerate(((rs, True), (rs, False), (gs, True), (gs, False))):
+            edge = float(np.percentile(v, q if lo else 100.0 - q))
+            edge = edge - _NARROW_MARGIN if lo else edge + _NARROW_MARGIN
+            if (edge <= out[k]) if lo else (edge >= out[k]):
+                continue
+            trial = out.copy()
+            trial[k] = edge
+            if _in_box(*cloth, trial).mean() < 0.5 * worn:
+                out, worn = trial, _in_box(*cloth, trial).mean()
+    return out
+
+
+def _in_box(r: np.ndarray, g: np.ndarray, box: np.ndarray) -> np.ndarray:
+    return (r >= box[0]) & (r <= box[1]) & (g >= box[2]) & (g <= box[3])
+
+
+def _clothes_colours(frame_bgr: np.ndarray, gain_bgr: np.ndarray, clothes: np.ndarray,
+                     min_intensity: float, *, min_pixels: int = 200
+                     ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Balanced chromaticities (r, g) of the bright enough `clothes` pixels (every other row and
+    column: the shirt's colours, not its every pixel), or None for too few."""
+    ys, xs = np.nonzero(clothes[::2, ::2])
+    if ys.size < min_pixels:
+        return None
+    px = frame_bgr[2 * ys, 2 * xs].astype(np.float32) * np.asarray(gain_bgr, np.float32)
+    r, g, c = chromaticity(px[None])
+    keep = c[0] >= min_intensity
+    return (r[0][keep], g[0][keep]) if keep.sum() >= min_pixels else None
