@@ -12,14 +12,8 @@ from armcap_cli.config import Subject
 
 # Silhouette values (see silhouettes.py).
 SIL_OUTSIDE = 0   # background, or outside the region of interest
-
-
 SIL_ARM = 1       # foreground outside the projected head/torso: the arm
-
-
 SIL_BODY = 2      # foreground inside the projected head/torso: arm or body
-
-
 SIL_ARM_ON_BODY = 3  # inside the projected head/torso, unlike the body seen there before: arm
 
 

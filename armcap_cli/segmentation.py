@@ -68,16 +68,13 @@ from armcap_cli.skin_colour import (
     box_settings,
     face_skin_box,
     frame_intensity,
+    room_colours,
     skin_mask,
 )
 
 # Per-camera outcomes in blobs.csv (the frame-level words of points3d.csv live in triangulation).
 STATUS_OK = triangulation.STATUS_OK
-
-
 STATUS_NO_HEAD = triangulation.STATUS_NO_HEAD
-
-
 STATUS_NO_HAND = triangulation.STATUS_NO_HAND
 
 
@@ -202,15 +199,9 @@ def _torso_support(head_mm: np.ndarray, subject: Subject, rig: StereoRig,
 # How far (mm) from the last agreed head a head pair may be for the cost of one search window,
 # and how far it may be at all (a head moves little within `_AGREED_MAX_AGE` frames).
 _HEAD_PRIOR_MM = 100.0
-
-
 _HEAD_GATE_MM = 250.0
-
-
 # ... once the two views have agreed on the head in this many frames.
 _PRIOR_MIN_AGREED = 10
-
-
 # Before that, the last head seen is the prior for this many frames.
 _LAST_HEAD_MAX_AGE = 5
 
@@ -328,11 +319,14 @@ class Background:
     bgr: np.ndarray    # (H, W, 3) uint8
     skin: np.ndarray   # (H, W) bool: skin-coloured patches of the room (wooden panels, posters)
     gain_bgr: np.ndarray = field(default_factory=lambda: np.ones(3))  # (3,) see balance_gains
+    room_rg: np.ndarray | None = None   # (2, N) the room's chromaticities (`room_colours`)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "bgr", frozen(self.bgr))
         object.__setattr__(self, "skin", frozen(self.skin))
         object.__setattr__(self, "gain_bgr", frozen(np.asarray(self.gain_bgr, np.float64)))
+        if self.room_rg is not None:
+            object.__setattr__(self, "room_rg", frozen(self.room_rg))
 
 
 def prepare_background(background_bgr: np.ndarray, skin: SkinSettings,
@@ -340,7 +334,8 @@ def prepare_background(background_bgr: np.ndarray, skin: SkinSettings,
     """A `Background` for `segment_frame`: the image, its channel gains and its own skin mask
     (in the same balanced colours as the frames will be)."""
     gain = np.ones(3) if gain_bgr is None else np.asarray(gain_bgr, np.float64)
-    return Background(background_bgr, skin_mask(background_bgr, skin, gain), gain)
+    return Background(background_bgr, skin_mask(background_bgr, skin, gain), gain,
+                      room_colours(background_bgr, gain, skin.min_intensity))
 
 
 def prepare_backgrounds(backgrounds_bgr: tuple[np.ndarray, np.ndarray], seg: SegmentSettings
@@ -359,27 +354,15 @@ def prepare_backgrounds(backgrounds_bgr: tuple[np.ndarray, np.ndarray], seg: Seg
 
 # The body template: crops kept, one every this many frames, and how many before it is used.
 _TEMPLATE_HISTORY = 15
-
-
 _TEMPLATE_STRIDE = 3
-
-
 _TEMPLATE_MIN_CROPS = 5
-
-
 # Weight of the newest face in the learnt skin box (the rest is the box learnt so far).
 _FACE_BOX_WEIGHT = 0.3
-
-
 # A learnt box goes back to the default after this many frames in a row without a head pair: a
 # box that let something else join the face (clothes, a panel) must not keep it lost for good.
 _BOX_RESET_MISSES = 15
-
-
 # The face's area (the projected head) is grown by this many px when it is taken out.
 _FACE_MARGIN_PX = 6
-
-
 # A hand found off the face must have an area within this factor of its recent median.
 _HAND_AREA_FACTOR = 1.5
 
@@ -635,7 +618,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             if hand_idx[c] >= 0:
                 clothes &= ~blob_cells_of(hand_blobs[c], hand_idx[c], grow=1)
             fit = face_skin_box(frames_bgr[c], backgrounds[c].gain_bgr,
-                                blobs[c].bboxes_px[head_idx[c]], changed, seg.skin, clothes)
+                                blobs[c].bboxes_px[head_idx[c]], changed, seg.skin, clothes,
+                                backgrounds[c].room_rg)
             if fit is not None:
                 boxes[c] = fit if boxes[c] is None else \
                     (1.0 - _FACE_BOX_WEIGHT) * boxes[c] + _FACE_BOX_WEIGHT * fit

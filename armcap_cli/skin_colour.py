@@ -70,19 +70,13 @@ def skin_mask(frame_bgr: np.ndarray, skin: SkinSettings, gain_bgr: np.ndarray | 
 # An edge of the skin box moves out only where it cuts off more than this share of the face,
 # and only where it takes in less than this share of the subject's clothes.
 _FACE_CUT_FRACTION = 0.1
-
-
 _CLOTHES_MAX_FRACTION = 0.02
-
-
+# ... nor where more of the empty room than this, not skin-coloured before, would become so.
+_ROOM_MAX_FRACTION = 0.02
 # Where more than this share of the clothes is skin-coloured, an edge moves in to the face's
 # `_FACE_KEEP_PERCENTILE` (less `_NARROW_MARGIN`) if that halves the share.
 _CLOTHES_NARROW_FRACTION = 0.05
-
-
 _FACE_KEEP_PERCENTILE = 5.0
-
-
 _NARROW_MARGIN = 0.005
 
 
@@ -95,8 +89,8 @@ def box_settings(skin: SkinSettings, box: np.ndarray | None) -> SkinSettings:
 
 
 def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarray,
-                  changed: np.ndarray, skin: SkinSettings, clothes: np.ndarray | None = None
-                  ) -> np.ndarray | None:
+                  changed: np.ndarray, skin: SkinSettings, clothes: np.ndarray | None = None,
+                  room_rg: np.ndarray | None = None) -> np.ndarray | None:
     """(4,) r_min, r_max, g_min, g_max fitted to the subject's own face, or None.
 
     The face is the head blob's box; its pixels are those that changed from the background,
@@ -116,6 +110,11 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
     join the face, and the head would be lost. Where more than `_CLOTHES_NARROW_FRACTION` of
     the clothes lie inside the box (skin-coloured stripes), an edge moves in to the face's
     `_FACE_KEEP_PERCENTILE` where that halves their share.
+
+    `room_rg` (2, N) are chromaticities of the empty room (`room_colours`). Nor does an edge
+    move out where more than `_ROOM_MAX_FRACTION` of the room, not skin under the default box,
+    would become skin: a pinkish wall just beyond r_min would be skin wherever the light on it
+    changes, and its specks would join the face's blob.
     """
     x0, y0, x1, y1 = (int(v) for v in bbox_px)
     if x1 <= x0 or y1 <= y0:
@@ -141,6 +140,13 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
             out[k] = max(float(np.percentile(v, 5.0)) - m, lim[k])
         elif not lo and np.mean(v > edge) > cut:
             out[k] = min(float(np.percentile(v, 95.0)) + m, lim[k])
+    if room_rg is not None and len(room_rg[0]):
+        was_skin = _in_box(*room_rg, default)
+        for k in np.flatnonzero(out != default):
+            trial = default.copy()
+            trial[k] = out[k]
+            if (_in_box(*room_rg, trial) & ~was_skin).mean() > _ROOM_MAX_FRACTION:
+                out[k] = default[k]
     cloth = None if clothes is None else \
         _clothes_colours(frame_bgr, gain_bgr, clothes, skin.min_intensity)
     if cloth is None:
@@ -165,6 +171,16 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
             if _in_box(*cloth, trial).mean() < 0.5 * worn:
                 out, worn = trial, _in_box(*cloth, trial).mean()
     return out
+
+
+def room_colours(background_bgr: np.ndarray, gain_bgr: np.ndarray, min_intensity: float, *,
+                 step: int = 4) -> np.ndarray:
+    """(2, N) balanced chromaticities r, g of the empty room's bright enough pixels, every
+    `step`-th row and column."""
+    px = background_bgr[::step, ::step].astype(np.float32) * np.asarray(gain_bgr, np.float32)
+    r, g, c = chromaticity(px)
+    keep = c >= min_intensity
+    return np.stack([r[keep], g[keep]])
 
 
 def _in_box(r: np.ndarray, g: np.ndarray, box: np.ndarray) -> np.ndarray:

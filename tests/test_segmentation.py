@@ -102,6 +102,34 @@ def _bgr_of(r: float, g: np.ndarray, c: float = 300.0) -> np.ndarray:
     return np.stack([c * (1.0 - r - g), c * g, np.full(g.shape, c * r)], axis=-1)
 
 
+def test_the_box_never_widens_onto_the_room(settings) -> None:
+    # The same pale face before a wall of r 0.39, just below r_min: widening r_min for the face
+    # would make the whole wall skin-coloured, and wherever the light on it changed, its specks
+    # would join the face. Given the room's colours, r_min stays; the room's own skin-coloured
+    # patch (a wooden panel, skin under the default box too) does not hold it back.
+    skin = settings.segment.skin
+    rng = np.random.default_rng(5)
+    bg = _image(60, 80)
+    bg[:, :] = np.round(_bgr_of(0.39, np.full((60, 80), 0.31), 400.0)).astype(np.uint8)
+    frame = bg.copy()
+    red = rng.uniform(178, 192, (30, 30))
+    face = np.stack([np.full((30, 30), 125.0), np.full((30, 30), 150.0), red], axis=-1)
+    frame[15:45, 20:50] = np.round(face).astype(np.uint8)
+    changed = foreground.background_difference(frame, bg) > settings.segment.skin_change_threshold
+    args = (frame, np.ones(3), np.array([10, 10, 55, 50]), changed, skin)
+    assert skin_colour.face_skin_box(*args)[0] < skin.r_min          # no room given: widens
+    room = skin_colour.room_colours(bg, np.ones(3), skin.min_intensity)
+    assert skin_colour.face_skin_box(*args, room_rg=room)[0] == skin.r_min
+    panel_room = bg.copy()
+    panel_room[:, 50:] = np.round(_bgr_of(0.39, np.full((60, 30), 0.31), 400.0)).astype(np.uint8)
+    panel_room[:, :50] = (180, 175, 170)   # grey wall; the pink part is 3/8 of the room
+    room = skin_colour.room_colours(panel_room, np.ones(3), skin.min_intensity)
+    assert skin_colour.face_skin_box(*args, room_rg=room)[0] == skin.r_min
+    panel_room[:, 50:] = np.round(_bgr_of(0.45, np.full((60, 30), 0.31), 400.0)).astype(np.uint8)
+    room = skin_colour.room_colours(panel_room, np.ones(3), skin.min_intensity)
+    assert skin_colour.face_skin_box(*args, room_rg=room)[0] < skin.r_min
+
+
 def test_the_box_never_widens_onto_the_subjects_clothes(settings) -> None:
     # A face whose shaded part lies below g_min (0.25) asks the box to widen there. A maroon shirt
     # at g 0.24 lies in that widening: with the shirt marked as clothes the edge stays, and the
