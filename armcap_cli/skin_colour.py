@@ -141,21 +141,13 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
         elif not lo and np.mean(v > edge) > cut:
             out[k] = min(float(np.percentile(v, 95.0)) + m, lim[k])
     if room_rg is not None and len(room_rg[0]):
-        was_skin = _in_box(*room_rg, default)
-        for k in np.flatnonzero(out != default):
-            trial = default.copy()
-            trial[k] = out[k]
-            if (_in_box(*room_rg, trial) & ~was_skin).mean() > _ROOM_MAX_FRACTION:
-                out[k] = default[k]
+        out = _held_back(out, default, room_rg, _ROOM_MAX_FRACTION,
+                         already=_in_box(*room_rg, default))
     cloth = None if clothes is None else \
         _clothes_colours(frame_bgr, gain_bgr, clothes, skin.min_intensity)
     if cloth is None:
         return out
-    for k in np.flatnonzero(out != default):
-        trial = default.copy()
-        trial[k] = out[k]
-        if _in_box(*cloth, trial).mean() > _CLOTHES_MAX_FRACTION:
-            out[k] = default[k]
+    out = _held_back(out, default, cloth, _CLOTHES_MAX_FRACTION)
     # Clothes of skin colour (a shirt's pink stripes): an edge moves in towards the face where
     # that takes most of the clothes out and leaves the face whole.
     worn = _in_box(*cloth, out).mean()
@@ -170,6 +162,20 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
             trial[k] = edge
             if _in_box(*cloth, trial).mean() < 0.5 * worn:
                 out, worn = trial, _in_box(*cloth, trial).mean()
+    return out
+
+
+def _held_back(box: np.ndarray, default: np.ndarray, colours, max_fraction: float, *,
+               already: np.ndarray | None = None) -> np.ndarray:
+    """`box` with each edge that moved out of `default` put back where, moved alone, it would
+    take in more than `max_fraction` of `colours` ((r, g) arrays), those `already` in aside."""
+    out = box.copy()
+    before = np.zeros(len(colours[0]), bool) if already is None else already
+    for k in np.flatnonzero(box != default):
+        trial = default.copy()
+        trial[k] = box[k]
+        if (_in_box(*colours, trial) & ~before).mean() > max_fraction:
+            out[k] = default[k]
     return out
 
 
