@@ -54,7 +54,7 @@ def face_shape_mask(shape: FaceShape, anchor_px: np.ndarray, image_size_px: tupl
 
 
 # An area history is usable from this many areas on.
-_AREA_MIN_HISTORY = 5
+_AREA_MIN_HISTORY = 3
 
 
 def faces_agree(area_left_px: float, area_right_px: float, head_mm: np.ndarray,

@@ -447,7 +447,7 @@ def test_a_hand_off_the_face_must_have_its_usual_area() -> None:
     assert segmentation._usual_area(1200.0, history)
     assert not segmentation._usual_area(600.0, history)     # a piece of the hand
     assert not segmentation._usual_area(2800.0, history)    # the hand with pieces of the face
-    assert not segmentation._usual_area(1400.0, history[:3])  # too little history to tell
+    assert not segmentation._usual_area(1400.0, history[:2])  # too little history to tell
 
 
 def test_a_face_off_its_usual_area_in_either_view_is_noticed() -> None:
@@ -455,8 +455,20 @@ def test_a_face_off_its_usual_area_in_either_view_is_noticed() -> None:
     assert not face_memory.faces_off_usual((3500.0, 3600.0), usual, tolerance=0.2)
     assert face_memory.faces_off_usual((3600.0, 2700.0), usual, tolerance=0.2)   # hidden
     assert face_memory.faces_off_usual((5000.0, 3500.0), usual, tolerance=0.2)   # + the hand
-    assert not face_memory.faces_off_usual((5000.0, 3500.0), ((3600.0,) * 3, usual[1]),
+    assert not face_memory.faces_off_usual((5000.0, 3500.0), ((3600.0,) * 2, usual[1]),
                                             tolerance=0.2)   # too little history to tell
+
+
+def test_a_face_half_hidden_soon_after_the_start_is_noticed_in_its_view() -> None:
+    # Standard 1412: the views agree on the face in frames 0-3, then the forearm slides over the
+    # right view's face. Four agreed frames are enough to tell which view's face is not whole.
+    usual = ((3904.0, 3905.0, 3910.0, 3918.0), (3615.0, 3627.0, 3633.0, 3559.0))
+    assert face_memory.one_view_face((3897.0, 3041.0), usual, tolerance=0.2) == 1
+    assert face_memory.one_view_face((3100.0, 3620.0), usual, tolerance=0.2) == 0
+    assert face_memory.one_view_face((3897.0, 3600.0), usual, tolerance=0.2) is None   # whole
+    assert face_memory.one_view_face((3100.0, 2900.0), usual, tolerance=0.2) is None   # both
+    short = (usual[0][:2], usual[1][:2])
+    assert face_memory.one_view_face((3897.0, 3041.0), short, tolerance=0.2) is None
 
 
 def test_the_face_memory_outlasts_an_arm_over_the_face_for_as_long_as_the_head_is_held() -> None:
