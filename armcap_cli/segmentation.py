@@ -380,8 +380,6 @@ def _whole_hand(blobs: SkinBlobs, index: int, history: tuple[float, ...],
     the edge against the face left out) of that area?"""
     if _usual_area(float(blobs.areas_px[index]), history):
         return True
-    if seg.hand_centre != "outline":
-        return False
     part = measure_part(blobs, index, min_relative_intensity=seg.skin.min_relative_intensity)
     fit = hand_outline(part.xs, part.ys, foreground)
     return fit is not None and _usual_area(fit[1], history)

@@ -672,8 +672,6 @@ def test_a_hand_partly_behind_the_face_is_whole_by_its_outline(settings) -> None
     assert not segmentation._usual_area(float(blobs.areas_px[k]), usual)
     assert segmentation._whole_hand(blobs, k, usual, piece | face, seg)
     assert not segmentation._whole_hand(blobs, k, usual, piece, seg)   # cut against the room
-    assert not segmentation._whole_hand(blobs, k, usual, piece | face,
-                                        replace(seg, hand_centre="centroid"))
 
 
 def test_a_blob_cut_by_the_border_takes_its_centre_from_the_other_view() -> None:
