@@ -218,12 +218,15 @@ def _choose_head(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
                  prior_mm: np.ndarray | None = None) -> tuple[int, int, np.ndarray]:
     """(left blob, right blob, 3-D point) of the head, (-1, -1, NaN) if none.
 
-    `prior_mm` is where the head was last seen for sure (an agreed head, recent): a person's
-    head moves little, a hand raised above it moves a lot, so each pair pays its distance from
+    `prior_mm` is where the head was last seen: the last agreed head once it is settled, before
+    that the last head found, a few frames old at most (see `segment_frame`). A person's head
+    moves little, a hand raised above it moves a lot, so each pair pays its distance from
     there in units of `_HEAD_PRIOR_MM` on top of the search windows' cost, and no pair farther
     than `_HEAD_GATE_MM` is a head. Without a pair, a face in one view whose ray passes within
     `_HEAD_PRIOR_MM` of the prior is the head, at the point of that ray nearest the prior
-    (`_one_view_head`): the other view's face is hidden by the hand, or merged with it.
+    (`_one_view_head`, from the blob's coarse centre; `segment_frame` puts it on the ray
+    through the refined centre): the other view's face is hidden by the hand, or merged with
+    it.
     """
     has_prior = prior_mm is not None and np.all(np.isfinite(prior_mm))
     found = _head_pair(blobs, windows, rig, fg, seg, subject, prior_mm if has_prior else None)
@@ -483,12 +486,13 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     # With a learnt box the room's own skin-coloured patches are those of that box.
     backgrounds = tuple(b if box is None else replace(b, skin=skin_mask(b.bgr, sk, b.gain_bgr))
                         for b, box, sk in zip(backgrounds, state.skin_boxes, skins, strict=True))
-    blobs = tuple(find_blobs(subject_skin(skin_mask(f, sk, b.gain_bgr), b,
-                                          d > seg.skin_change_threshold),
+    # Changed from the empty room at the camera's noise level (see `subject_skin`).
+    changed = tuple(d > seg.skin_change_threshold for d in diffs)
+    blobs = tuple(find_blobs(subject_skin(skin_mask(f, sk, b.gain_bgr), b, ch),
                              downsample=seg.downsample, min_cell_fill=seg.min_cell_fill,
                              open_cells=seg.open_cells,
                              intensity=frame_intensity(f))
-                  for f, b, d, sk in zip(frames_bgr, backgrounds, diffs, skins, strict=True))
+                  for f, b, ch, sk in zip(frames_bgr, backgrounds, changed, skins, strict=True))
     kw = dict(margin_px=seg.search_margin_px, growth=seg.search_growth)
     head_win = tuple(search_window(t, frame, size, **kw) for t in state.head)
     hand_win = tuple(search_window(t, frame, size, **kw) for t in state.hand)
@@ -609,14 +613,13 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     if seg.skin.adapt_to_face and min(head_idx) >= 0 and np.all(np.isfinite(head_mm)):
         # A head both views agree on, on a torso: its colours are the subject's skin.
         for c in range(2):
-            changed = diffs[c] > seg.skin_change_threshold
             # Clothes: the torso, less the hand in front of it (and its border).
             clothes = body_part_mask(head_mm, subject, rig.camera(CAMERAS[c]), size, "torso") \
-                & changed
+                & changed[c]
             if hand_idx[c] >= 0:
                 clothes &= ~blob_cells_of(hand_blobs[c], hand_idx[c], grow=1)
             fit = face_skin_box(frames_bgr[c], backgrounds[c].gain_bgr,
-                                blobs[c].bboxes_px[head_idx[c]], changed, seg.skin, clothes,
+                                blobs[c].bboxes_px[head_idx[c]], changed[c], seg.skin, clothes,
                                 backgrounds[c].room_rg)
             if fit is not None:
                 boxes[c] = fit if boxes[c] is None else \
@@ -651,10 +654,12 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     memory = remember_face(state, agreed, (views[0].head_area_px, views[1].head_area_px),
                            head_mm, frame)
     if agreed:
-        shapes = tuple(face_shape(parts[c][0].xs, parts[c][0].ys,
-                                  rig.camera(CAMERAS[c]).project(head_mm[None])[0])
-                       if parts[c][0] is not None and parts[c][0].xs.size else state.face_shapes[c]
-                       for c in range(2))
+        # A face both views agree on is whole: remember where its skin lies.
+        shapes = list(state.face_shapes)
+        for c, cam in enumerate(CAMERAS):
+            face = parts[c][0]
+            if face is not None and face.xs.size:
+                shapes[c] = face_shape(face.xs, face.ys, rig.camera(cam).project(head_mm[None])[0])
         memory = replace(memory, face_shapes=(shapes[0], shapes[1]))
     new_state = replace(memory, head=new_head, hand=new_hand,
                         head_mm=head_mm if np.all(np.isfinite(head_mm)) else state.head_mm,

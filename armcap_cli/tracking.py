@@ -14,7 +14,7 @@ import numpy as np
 
 from armcap_cli import body, geometry
 from armcap_cli.config import Subject, TrackSettings
-from armcap_cli.rig import StereoRig
+from armcap_cli.rig import CAMERAS, StereoRig
 
 # Per-frame statuses (the CSV's status words).
 OK = "ok"
@@ -453,7 +453,12 @@ def reach_slides(sh_mm: float, reach_mm: float, slack_mm: float) -> np.ndarray:
     top = sh_mm - (reach_mm - slack_mm)
     if top <= 0:
         return np.zeros(1)
-    return np.linspace(0.0, top, max(2, int(math.ceil(top / 10.0)) + 1))
+    return _slide_steps(top)
+
+
+def _slide_steps(top_mm: float) -> np.ndarray:
+    """0 .. `top_mm` in steps of about 10 mm."""
+    return np.linspace(0.0, top_mm, max(2, int(math.ceil(top_mm / 10.0)) + 1))
 
 
 # A hand whose centre projects within this (mm at its depth) of the image border in both views
@@ -466,9 +471,9 @@ def hand_at_border(hand_mm: np.ndarray, rig: StereoRig, within_mm: float = HAND_
     """Does the hand centre project within `within_mm` (converted to px at its depth) of the
     image border, or outside it, in both views?"""
     w, h = rig.image_size_px
-    for cam in ("left", "right"):
+    X = np.asarray(hand_mm, float)
+    for cam in CAMERAS:
         camera = rig.camera(cam)
-        X = np.asarray(hand_mm, float)
         z = float(camera.depth_mm(X))
         if z <= 0:
             return False
@@ -486,7 +491,7 @@ def away_slides(sh_mm: float, reach_mm: float, slack_mm: float) -> np.ndarray:
     top = min(slack_mm, reach_mm - sh_mm)
     if slack_mm <= 0 or sh_mm < reach_mm - 2 * slack_mm or top < 5.0:
         return np.zeros(1)
-    return np.linspace(0.0, top, max(2, int(math.ceil(top / 10.0)) + 1))
+    return _slide_steps(top)
 
 
 def _better(a: Candidates, b: Candidates, settings: TrackSettings) -> bool:
@@ -504,7 +509,7 @@ def match_values_by_camera(silhouettes: dict[str, np.ndarray], hand_mm: np.ndarr
                            rig: StereoRig, settings: TrackSettings) -> dict[str, np.ndarray]:
     """Per camera matched (`track.cameras`), the per-pixel match values of its silhouette; the
     soft match's radius is the arm's at the hand's depth."""
-    cams = ("left", "right") if settings.cameras == "both" else (settings.cameras,)
+    cams = CAMERAS if settings.cameras == "both" else (settings.cameras,)
     out = {}
     for cam in cams:
         camera = rig.camera(cam)
