@@ -42,6 +42,7 @@ from armcap_cli.face_memory import (
     one_view_face,
     point_on_ray_near,
 )
+from armcap_cli.face_split import face_of_merged_skin
 from armcap_cli.foreground import (
     SIL_ARM_ON_BODY,
     SIL_BODY,
@@ -113,6 +114,8 @@ class SegmentState:
     # Per camera the face's area (px) in the last frames where the two views agreed on it, and
     # the head point and frame of the last such frame (see `one_view_face`).
     head_areas: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
+    # The histories before they were last learnt again (see `remember_face`).
+    earlier_head_areas: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
     agreed_head_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     agreed_frame: int = -1
     disagreed: int = 0   # frames in a row with a face in both views that did not agree
@@ -130,23 +133,32 @@ _AGREED_MAX_AGE = 30
 
 
 def remember_face(state: SegmentState, agreed: bool | None, areas_px: tuple[float, float],
-                  head_mm: np.ndarray, frame: int) -> SegmentState:
+                  head_mm: np.ndarray, frame: int, *, tolerance: float) -> SegmentState:
     """`state` with the face memory updated after a frame: an agreed face (`agreed` True) adds
     its areas to each view's history and becomes the last agreed head; a face in both views
     that did not agree (False) counts one more frame of disagreement (None: no face in both,
     the count starts again). After more than `_AGREED_MAX_AGE` disagreeing frames in a row the
     histories are learnt again: longer than the last agreed head may stand in for the face,
     the usual areas were learnt from faces that were not whole (a session that starts with
-    the hand at the face), or the face has changed."""
+    the hand at the face), or the face has changed. The old histories are kept aside: where the
+    first face agreed on again is within half of `tolerance` (a fraction) of their usual areas
+    in both views, it is the face they knew (a hand held at the face for long), and they come
+    back."""
     if agreed:
+        old = state.head_areas
+        if not any(old) and all(
+                dev is not None and dev <= np.log1p(tolerance / 2)
+                for dev in map(off_usual, areas_px, state.earlier_head_areas)):
+            old = state.earlier_head_areas
         areas = tuple((*h, float(a))[-_AREA_HISTORY:]
-                      for h, a in zip(state.head_areas, areas_px, strict=True))
+                      for h, a in zip(old, areas_px, strict=True))
         return replace(state, head_areas=(areas[0], areas[1]),
                        agreed_head_mm=np.asarray(head_mm, float), agreed_frame=frame,
                        disagreed=0)
     disagreed = 0 if agreed is None else state.disagreed + 1
     if disagreed > _AGREED_MAX_AGE:
-        return replace(state, head_areas=((), ()), disagreed=0)
+        earlier = state.head_areas if any(state.head_areas) else state.earlier_head_areas
+        return replace(state, head_areas=((), ()), earlier_head_areas=earlier, disagreed=0)
     return replace(state, disagreed=disagreed)
 
 
@@ -366,24 +378,31 @@ _FACE_BOX_WEIGHT = 0.3
 _BOX_RESET_MISSES = 15
 # The face's area (the projected head) is grown by this many px when it is taken out.
 _FACE_MARGIN_PX = 6
-# A hand found off the face must have an area within this factor of its recent median.
-_HAND_AREA_FACTOR = 1.5
+# A hand found off the face must have an area within this factor of its recent median: a
+# piece of it is smaller, one with the face larger. Not much tighter: a hand grows as it comes
+# towards the camera while it is one blob with the face, and the split along its edge keeps
+# most of the face out.
+_HAND_AREA_FACTOR = 2.0
+# The hand's usual area is that of its last few frames as a blob of its own: it grows tenfold as
+# it comes out from behind the body, and a longer memory would call the whole hand a piece.
+_HAND_AREA_HISTORY = 5
 
 
 def _usual_area(area_px: float, history: tuple[float, ...]) -> bool:
-    """Is `area_px` within `_HAND_AREA_FACTOR` of the median of `history` (of at least
-    `_AREA_MIN_HISTORY` areas)?"""
+    """Is `area_px` within `_HAND_AREA_FACTOR` of the median of `history` (long enough for
+    `off_usual`)?"""
     dev = off_usual(area_px, history)
     return dev is not None and dev <= np.log(_HAND_AREA_FACTOR)
 
 
 def _whole_hand(blobs: SkinBlobs, index: int, history: tuple[float, ...],
                 foreground: np.ndarray, seg: SegmentSettings) -> bool:
-    """Is blob `index` a whole hand: of its usual area, or with an outline (`hand_outline`,
-    the edge against the face left out) of that area?"""
-    if _usual_area(float(blobs.areas_px[index]), history):
-        return True
+    """Is blob `index` a whole hand: are its skin pixels of the usual area, or its outline
+    (`hand_outline`, the edge against the face left out)? Pixels, not coarse cells: the cells
+    of a hand cut from the face along its edge are partly filled."""
     part = measure_part(blobs, index, min_relative_intensity=seg.skin.min_relative_intensity)
+    if _usual_area(part.area_px, history):
+        return True
     fit = hand_outline(part.xs, part.ys, foreground)
     return fit is not None and _usual_area(fit[1], history)
 
@@ -395,13 +414,14 @@ def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.
                        ) -> tuple[SkinBlobs, SkinBlobs] | None:
     """Each view's skin blobs with the face taken out; None until both body templates are known.
 
-    A hand in front of the face, or touching it, is one skin blob with it. The face is the
-    skin of the projected head (grown by `_FACE_MARGIN_PX`) that looks as the body template has
-    it; a hand over it has changed it (`template_changes`). Where a view's `faces` shape is
-    known (the face's skin when it was last whole), the face is also within that shape grown
-    by `_FACE_MARGIN_PX`: a hand beside the face, inside the head's outline but off its skin,
-    stays whole. What is left of the skin mask is labelled again: the hand, and whatever skin
-    is not the face.
+    A hand in front of the face, or touching it, is one skin blob with it. The face lies within
+    the projected head (grown by `_FACE_MARGIN_PX`) and, where a view's `faces` shape is known
+    (the face's skin when it was last whole), within that shape grown as much: a hand beside the
+    face, inside the head's outline but off its skin, stays whole. Skin outside it, and skin
+    that no longer looks as the body template has it (`template_changes`), is surely the hand;
+    the face's remembered skin away from that is surely the face. Between them, a hand over the
+    face looks much like it: the split follows the image's edges (`face_of_merged_skin`). What
+    is left of the skin mask is labelled again: the hand, and whatever skin is not the face.
     """
     out = []
     size = rig.image_size_px
@@ -420,7 +440,14 @@ def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.
                                   min_crops=_TEMPLATE_MIN_CROPS)
         if change is None:
             return None
-        out.append(find_blobs(blobs[c].mask & ~(face & ~change), downsample=seg.downsample,
+        skin = blobs[c].mask
+        if faces[c] is not None:
+            core = face_shape_mask(faces[c], anchor, size, margin_px=0)
+        else:
+            core = body_part_mask(head_mm, subject, camera, size, "head")
+        core = cv2.erode(core.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        kept = face_of_merged_skin(frames_bgr[c], skin, face, core, change)
+        out.append(find_blobs(skin & ~kept, downsample=seg.downsample,
                               min_cell_fill=seg.min_cell_fill, open_cells=seg.open_cells,
                               intensity=blobs[c].intensity))
     return out[0], out[1]
@@ -649,10 +676,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         rois.append(roi)
     hand_areas = state.hand_areas
     if hand_blobs is blobs and min(hand_idx) >= 0:
-        hand_areas = tuple((*h, float(v.hand_area_px))[-_AREA_HISTORY:]
+        hand_areas = tuple((*h, float(v.hand_area_px))[-_HAND_AREA_HISTORY:]
                            for h, v in zip(state.hand_areas, views, strict=True))
     memory = remember_face(state, agreed, (views[0].head_area_px, views[1].head_area_px),
-                           head_mm, frame)
+                           head_mm, frame, tolerance=seg.head_area_tolerance)
     if agreed:
         # A face both views agree on is whole: remember where its skin lies.
         shapes = list(state.face_shapes)

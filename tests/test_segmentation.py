@@ -396,7 +396,8 @@ def test_a_hand_in_front_of_the_face_is_found_once_the_face_is_taken_out(setting
 def test_a_hand_beside_the_face_stays_whole_where_the_face_was_not(settings, rig) -> None:
     # A hand beside the face, inside the head's outline, as bright as the wall behind it: the
     # body template cannot tell it from the wall it had there. The face's own shape, from when
-    # it was last whole, can: what lies off it is no face, and the hand stays whole.
+    # it was last whole, can: what lies off it is no face. Without the shape, the edge between
+    # the bright hand and the shaded face splits them.
     import cv2
 
     seg, subject = settings.segment, settings.subject
@@ -418,13 +419,55 @@ def test_a_hand_beside_the_face_stays_whole_where_the_face_was_not(settings, rig
     blobs = tuple(skin_blobs.find_blobs(skin_colour.skin_mask(f, seg.skin),
                                           downsample=4, open_cells=True) for f in frames)
     seg4 = replace(seg, downsample=4)
-    for faces_known, whole in (((None, None), False), (tuple(shapes), True)):
+    for faces_known in ((None, None), tuple(shapes)):
         off = segmentation.blobs_off_the_face(blobs, tuple(frames), head, templates, rig,
                                               seg4, subject, faces_known)
         for c in range(2):
             k = int(np.argmax(off[c].areas_px))
-            kept = off[c].areas_px[k] / hands[c].sum()
-            assert (kept > 0.9) if whole else (kept < 0.7), (c, kept)
+            kept = skin_blobs.measure_part(off[c], k).area_px / hands[c].sum()
+            assert 0.9 < kept < 1.1, (faces_known[0] is None, c, kept)
+
+
+def test_a_hand_over_the_face_in_its_colour_is_split_from_it_along_its_edge(settings, rig
+                                                                            ) -> None:
+    # A hand in front of the face, of the face's own colour and shading: the body template sees
+    # it change only along its shaded rim, and taking the unchanged face out would leave a ring.
+    # From the hand off the face and from the face's far side the split floods the image and
+    # meets at the rim: the hand comes out whole, its centre where it is.
+    import cv2
+
+    seg, subject = settings.segment, settings.subject
+    head = np.array([0.0, -150.0, 1800.0])
+    rng = np.random.default_rng(23)
+    faces, anchors, masks, templates = _learnt_face(rig, settings, head, rng)
+    frames, hands, shapes = [], [], []
+    for c in range(2):
+        img = faces[c].copy()
+        centre = (int(anchors[c][0]) - 24, int(anchors[c][1]) + 8)
+        hand = np.zeros((480, 640), np.uint8)
+        cv2.ellipse(hand, centre, (14, 20), 15, 0, 360, 1, -1)
+        inside = (hand > 0) & masks[c]
+        outside = (hand > 0) & ~masks[c]
+        img[outside] = faces[c][masks[c]].mean(axis=0)   # the face's colour, off the face
+        rim = np.zeros((480, 640), np.uint8)
+        cv2.ellipse(rim, centre, (14, 20), 15, 0, 360, 1, 2)
+        img[(rim > 0) & inside] *= 0.8   # shaded where it curves away
+        frames.append(np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8))
+        hands.append((hand > 0, np.array(centre, float)))
+        assert inside.sum() > 0.3 * hand.sum()   # a third of it over the face at least
+        ys, xs = np.nonzero(masks[c])
+        shapes.append(face_memory.face_shape(xs, ys, anchors[c]))
+    blobs = tuple(skin_blobs.find_blobs(skin_colour.skin_mask(f, seg.skin),
+                                          downsample=4, open_cells=True) for f in frames)
+    assert [len(b) for b in blobs] == [1, 1]
+    off = segmentation.blobs_off_the_face(blobs, tuple(frames), head, templates, rig,
+                                          replace(seg, downsample=4), subject, tuple(shapes))
+    for c in range(2):
+        mask, centre = hands[c]
+        k = int(np.argmin(np.linalg.norm(off[c].centroids_px - centre, axis=1)))
+        part = skin_blobs.measure_part(off[c], k)
+        assert 0.85 < part.area_px / mask.sum() < 1.15, (c, part.area_px / mask.sum())
+        assert np.linalg.norm(part.uv_px - centre) < 2.0, (c, part.uv_px, centre)
 
 
 def test_a_face_shape_moves_with_the_head_point() -> None:
@@ -445,8 +488,9 @@ def test_a_face_shape_moves_with_the_head_point() -> None:
 def test_a_hand_off_the_face_must_have_its_usual_area() -> None:
     history = (1400.0, 1380.0, 1450.0, 1420.0, 1390.0)
     assert segmentation._usual_area(1200.0, history)
+    assert segmentation._usual_area(2500.0, history)     # come closer while one with the face
     assert not segmentation._usual_area(600.0, history)     # a piece of the hand
-    assert not segmentation._usual_area(2800.0, history)    # the hand with pieces of the face
+    assert not segmentation._usual_area(3200.0, history)    # the hand with pieces of the face
     assert not segmentation._usual_area(1400.0, history[:2])  # too little history to tell
 
 
@@ -474,25 +518,36 @@ def test_a_face_half_hidden_soon_after_the_start_is_noticed_in_its_view() -> Non
 def test_the_face_memory_outlasts_an_arm_over_the_face_for_as_long_as_the_head_is_held() -> None:
     # Agreed faces fill the area histories and set the last agreed head. An arm over the face
     # for 30 frames (faces seen, not agreeing) keeps them: the head is held at that point all
-    # the while. One frame more and the histories are learnt again.
+    # the while. One frame more and the histories are learnt again, the old ones kept aside.
     state = segmentation.SegmentState()
     head = np.array([10.0, -150.0, 1700.0])
+    tol = dict(tolerance=0.2)
     for k in range(20):
-        state = segmentation.remember_face(state, True, (3600.0 + k, 3500.0), head, k)
+        state = segmentation.remember_face(state, True, (3600.0 + k, 3500.0), head, k, **tol)
     assert [len(h) for h in state.head_areas] == [15, 15]
     assert state.agreed_frame == 19 and np.allclose(state.agreed_head_mm, head)
     assert state.head_areas[0][-1] == 3619.0
     for k in range(20, 50):
-        state = segmentation.remember_face(state, False, (2800.0, 2700.0), head + 40.0, k)
+        state = segmentation.remember_face(state, False, (2800.0, 2700.0), head + 40.0, k,
+                                             **tol)
         assert [len(h) for h in state.head_areas] == [15, 15]
     assert state.disagreed == 30 and state.agreed_frame == 19
     assert np.allclose(state.agreed_head_mm, head)
-    state = segmentation.remember_face(state, False, (2800.0, 2700.0), head, 50)
+    state = segmentation.remember_face(state, False, (2800.0, 2700.0), head, 50, **tol)
     assert state.head_areas == ((), ()) and state.disagreed == 0
+    # The first face agreed on again is the one they knew (a hand held at the face for long):
+    # the histories come back, and the head may be held again at once.
+    relearnt = state
+    state = segmentation.remember_face(state, True, (3610.0, 3490.0), head, 51, **tol)
+    assert [len(h) for h in state.head_areas] == [15, 15]
+    assert state.head_areas[0][-2:] == (3619.0, 3610.0)
+    # A face of other areas (the first faces were not whole, or the face has changed) is
+    # learnt afresh.
+    other = segmentation.remember_face(relearnt, True, (4400.0, 4300.0), head, 51, **tol)
+    assert other.head_areas == ((4400.0,), (4300.0,))
     # No face in both views: the count of disagreement starts again, nothing is forgotten.
-    state = segmentation.remember_face(state, True, (3600.0, 3500.0), head, 51)
-    state = segmentation.remember_face(state, False, (2800.0, 2700.0), head, 52)
-    state = segmentation.remember_face(state, None, (np.nan, np.nan), head, 53)
+    state = segmentation.remember_face(other, False, (2800.0, 2700.0), head, 52, **tol)
+    state = segmentation.remember_face(state, None, (np.nan, np.nan), head, 53, **tol)
     assert state.disagreed == 0 and [len(h) for h in state.head_areas] == [1, 1]
 
 
@@ -658,18 +713,19 @@ def test_hand_centre_comes_from_its_own_outline_not_the_sleeve_or_the_wrist() ->
 
 
 def test_a_hand_partly_behind_the_face_is_whole_by_its_outline(settings) -> None:
-    # A hand beside the face, its inner third behind the face's edge: the skin left once the
-    # face is taken out is 64 % of the usual hand. Its own outline (the edge against the face
-    # left out) is a whole hand. A hand cut short against the background is not whole.
+    # A hand beside the face, its inner half behind the face's edge: the skin left once the
+    # face is taken out is under half the usual hand. Its own outline (the edge against the
+    # face left out) is a whole hand. A hand cut short against the background is not whole.
     h, w = 160, 200
     seg = settings.segment
-    hand = _ellipse(h, w, (120, 80), (16, 30), 0.0)
+    hand = _ellipse(h, w, (115, 80), (16, 30), 0.0)
     face = _ellipse(h, w, (78, 80), (40, 50), 0.0)
     usual = (float(hand.sum()),) * 6
     piece = hand & ~face
+    assert piece.sum() < 0.5 * hand.sum()
     blobs = skin_blobs.find_blobs(piece, downsample=4)
     k = int(np.argmax(blobs.areas_px))
-    assert not segmentation._usual_area(float(blobs.areas_px[k]), usual)
+    assert not segmentation._usual_area(skin_blobs.measure_part(blobs, k).area_px, usual)
     assert segmentation._whole_hand(blobs, k, usual, piece | face, seg)
     assert not segmentation._whole_hand(blobs, k, usual, piece, seg)   # cut against the room
 

@@ -1,0 +1,93 @@
+"""Segment: where a hand in front of the face lies, when the two are one skin blob.
+
+Takes the frame, the skin mask and two seeds (skin that is surely the hand, skin that is surely
+the face); gives the skin the face keeps, split from the hand along the image's edges.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+# Skin closer to the sure hand than this fraction of the face's size (the square root of its
+# area) is no sure face: the hand's edge over the face may lie there (and a hand's middle that
+# looks like the face, within its changed rim), and seeding the face up to it would put the
+# split on the seed's border, not on the edge.
+_HAND_BAND = 0.5
+# The changed area seeds the hand this far (px) inside its border: its blocks and closing
+# reach that far past the hand's edge, and a seed on the face's side of the edge floods the face.
+_CHANGE_INSIDE_PX = 4
+# The window about the face the split works in grows the face's box by this (px) each side.
+_WINDOW_MARGIN_PX = 40
+
+
+def _distance_px(mask: np.ndarray) -> np.ndarray:
+    """(h, w) float32: each pixel of `mask`'s distance to the nearest pixel outside it."""
+    return cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 3)
+
+
+def _watershed(image_bgr: np.ndarray, markers: np.ndarray) -> np.ndarray:
+    """(h, w) int32 labels of a marker-controlled watershed of `image_bgr` (a copy of the
+    markers; -1 on the lines between regions)."""
+    labels = np.ascontiguousarray(markers, dtype=np.int32).copy()
+    cv2.watershed(np.ascontiguousarray(image_bgr, dtype=np.uint8), labels)
+    return labels
+
+
+def face_of_merged_skin(frame_bgr: np.ndarray, skin: np.ndarray, face: np.ndarray,
+                        face_core: np.ndarray, changed: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the skin that is the face's, where a hand may lie over it.
+
+    A hand over the face has the face's colour, and a template of the face sees it change only
+    where its shading differs. Where it ends there is an edge: its rim is shaded, and the face's
+    features stop at it. A marker-controlled watershed of the frame floods from the sure hand
+    (skin off the face, or well inside where the face changed) and from the sure face (skin of
+    `face_core` away from the sure hand) and meets along that edge; the rest of the image is a
+    third seed, so that neither floods through the room.
+
+    Parameters
+    ----------
+    frame_bgr : (H, W, 3) uint8
+    skin : (H, W) bool
+        The skin mask.
+    face : (H, W) bool
+        Where the face may be (its projected outline, grown): skin outside it is never the
+        face's.
+    face_core : (H, W) bool
+        Where the face surely is when nothing covers it (its remembered skin, shrunk).
+    changed : (H, W) bool
+        Where the face does not look as it did (`template_changes`): blocky and a few pixels
+        wider than what changed it, so only its inside seeds the hand.
+
+    Returns
+    -------
+    (H, W) bool
+        Skin within `face` that the face keeps. Without a sure face or a sure hand to flood
+        from, that is the skin within `face` that has not changed.
+    """
+    out = np.zeros(skin.shape, bool)
+    ys, xs = np.nonzero(face)
+    if ys.size == 0:
+        return out
+    h_img, w_img = skin.shape
+    m = _WINDOW_MARGIN_PX
+    y0, y1 = max(int(ys.min()) - m, 0), min(int(ys.max()) + m + 1, h_img)
+    x0, x1 = max(int(xs.min()) - m, 0), min(int(xs.max()) + m + 1, w_img)
+    win = np.s_[y0:y1, x0:x1]
+    s, f, core, ch = skin[win], face[win], face_core[win], changed[win]
+    hand = s & (~f | (_distance_px(ch) > _CHANGE_INSIDE_PX))
+    band_px = _HAND_BAND * np.sqrt(float(core.sum()))
+    sure_face = s & f & core & (_distance_px(~hand) > band_px)
+    if not (sure_face.any() and hand.any()):
+        # Nothing to flood from: the face is what has not changed.
+        out[win] = s & f & ~ch
+        return out
+    markers = np.zeros(s.shape, np.int32)
+    markers[~s] = 1
+    markers[sure_face] = 2
+    markers[hand] = 3
+    labels = _watershed(frame_bgr[win], markers)
+    # Skin the room's seed reached (next to the eyes, say) is the face's too: only the hand's
+    # flood is the hand.
+    out[win] = (labels != 3) & s & f
+    return out
