@@ -1,7 +1,8 @@
 """Segment: where a hand in front of the face lies, when the two are one skin blob.
 
-Takes the frame, the skin mask and two seeds (skin that is surely the hand, skin that is surely
-the face); gives the skin the face keeps, split from the hand along the image's edges.
+Takes the frame, the skin mask, where the face may be and where it surely is, and where it no
+longer looks as it did; gives the skin the face keeps, split from the hand along the image's
+edges.
 """
 
 from __future__ import annotations
