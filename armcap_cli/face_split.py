@@ -18,6 +18,9 @@ _HAND_BAND = 0.5
 # The changed area seeds the hand this far (px) inside its border: its blocks and closing
 # reach that far past the hand's edge, and a seed on the face's side of the edge floods the face.
 _CHANGE_INSIDE_PX = 4
+# The face's remembered skin is shrunk by this (px) before it seeds the face: its edge is where
+# the face meets the room, and a shade off there is no sure face.
+_CORE_SHRINK_PX = 2
 # The window about the face the split works in grows the face's box by this (px) each side.
 _WINDOW_MARGIN_PX = 40
 
@@ -30,7 +33,7 @@ def _distance_px(mask: np.ndarray) -> np.ndarray:
 def _watershed(image_bgr: np.ndarray, markers: np.ndarray) -> np.ndarray:
     """(h, w) int32 labels of a marker-controlled watershed of `image_bgr` (a copy of the
     markers; -1 on the lines between regions)."""
-    labels = np.ascontiguousarray(markers, dtype=np.int32).copy()
+    labels = np.array(markers, dtype=np.int32)   # a copy: cv2.watershed writes into it
     cv2.watershed(np.ascontiguousarray(image_bgr, dtype=np.uint8), labels)
     return labels
 
@@ -55,7 +58,8 @@ def face_of_merged_skin(frame_bgr: np.ndarray, skin: np.ndarray, face: np.ndarra
         Where the face may be (its projected outline, grown): skin outside it is never the
         face's.
     face_core : (H, W) bool
-        Where the face surely is when nothing covers it (its remembered skin, shrunk).
+        Where the face is when nothing covers it (its remembered skin); shrunk here by
+        `_CORE_SHRINK_PX`.
     changed : (H, W) bool
         Where the face does not look as it did (`template_changes`): blocky and a few pixels
         wider than what changed it, so only its inside seeds the hand.
@@ -75,7 +79,9 @@ def face_of_merged_skin(frame_bgr: np.ndarray, skin: np.ndarray, face: np.ndarra
     y0, y1 = max(int(ys.min()) - m, 0), min(int(ys.max()) + m + 1, h_img)
     x0, x1 = max(int(xs.min()) - m, 0), min(int(xs.max()) + m + 1, w_img)
     win = np.s_[y0:y1, x0:x1]
-    s, f, core, ch = skin[win], face[win], face_core[win], changed[win]
+    s, f, ch = skin[win], face[win], changed[win]
+    k = 2 * _CORE_SHRINK_PX + 1
+    core = cv2.erode(face_core[win].astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
     hand = s & (~f | (_distance_px(ch) > _CHANGE_INSIDE_PX))
     band_px = _HAND_BAND * np.sqrt(float(core.sum()))
     sure_face = s & f & core & (_distance_px(~hand) > band_px)

@@ -441,11 +441,8 @@ def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.
         if change is None:
             return None
         skin = blobs[c].mask
-        if faces[c] is not None:
-            core = face_shape_mask(faces[c], anchor, size, margin_px=0)
-        else:
-            core = body_part_mask(head_mm, subject, camera, size, "head")
-        core = cv2.erode(core.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        core = face_shape_mask(faces[c], anchor, size, margin_px=0) if faces[c] is not None \
+            else body_part_mask(head_mm, subject, camera, size, "head")
         kept = face_of_merged_skin(frames_bgr[c], skin, face, core, change)
         out.append(find_blobs(skin & ~kept, downsample=seg.downsample,
                               min_cell_fill=seg.min_cell_fill, open_cells=seg.open_cells,
