@@ -266,6 +266,7 @@ class CalibrationResult:
     dropped_left: int = 0
     dropped_right: int = 0
     notes: tuple[str, ...] = field(default=())  # the warnings issued
+    fit_k3: bool = False           # k3 fitted (else fixed at 0)
 
     @property
     def used_names(self) -> tuple[str, ...]:
@@ -279,9 +280,18 @@ def _f32(points: Sequence[np.ndarray], dim: int) -> list[np.ndarray]:
     return [np.ascontiguousarray(p, dtype=np.float32).reshape(-1, 1, dim) for p in points]
 
 
+def _distortion_flags(fit_k3: bool) -> int:
+    # Without k3 the model is k1 k2 p1 p2 (k3 stays 0 in the five-term vector).
+    return 0 if fit_k3 else cv2.CALIB_FIX_K3
+
+
 def calibrate_mono(object_points_mm: np.ndarray, image_points_px: Sequence[np.ndarray],
-                   image_size_px: tuple[int, int]) -> MonoCalibration:
-    """Zhang's calibration of one camera (cv2.calibrateCameraExtended), 5 distortion terms.
+                   image_size_px: tuple[int, int], *, fit_k3: bool = False) -> MonoCalibration:
+    """Zhang's calibration of one camera (cv2.calibrateCameraExtended).
+
+    The distortion is k1 k2 p1 p2, with k3 fitted too only if `fit_k3`. The r^6 term is
+    pinned down only by corners near the image's corners; where the boards do not reach there,
+    it bends the model far off beyond them (calibration.fit_k3 in configs/default.yaml).
 
     Parameters
     ----------
@@ -291,7 +301,8 @@ def calibrate_mono(object_points_mm: np.ndarray, image_points_px: Sequence[np.nd
     """
     obj = _f32([object_points_mm] * len(image_points_px), 3)
     out = cv2.calibrateCameraExtended(obj, _f32(image_points_px, 2), tuple(image_size_px),
-                                      None, None, criteria=_CALIB_CRITERIA)
+                                      None, None, flags=_distortion_flags(fit_k3),
+                                      criteria=_CALIB_CRITERIA)
     rms, K, dist, per_view = out[0], out[1], out[2], out[7]
     return MonoCalibration(np.asarray(K, np.float64), np.asarray(dist, np.float64).ravel()[:5],
                            float(rms), np.asarray(per_view, np.float64).ravel())
@@ -312,7 +323,7 @@ class _Stereo:
 def _stereo_calibrate(object_points_mm: np.ndarray, left_px: Sequence[np.ndarray],
                       right_px: Sequence[np.ndarray], left: tuple[np.ndarray, np.ndarray],
                       right: tuple[np.ndarray, np.ndarray], image_size_px: tuple[int, int],
-                      *, fix_intrinsics: bool,
+                      *, fix_intrinsics: bool, fit_k3: bool,
                       guess: tuple[np.ndarray, np.ndarray] | None = None) -> _Stereo:
     obj = _f32([object_points_mm] * len(left_px), 3)
     flags = cv2.CALIB_FIX_INTRINSIC if fix_intrinsics else cv2.CALIB_USE_INTRINSIC_GUESS
@@ -320,6 +331,7 @@ def _stereo_calibrate(object_points_mm: np.ndarray, left_px: Sequence[np.ndarray
     T0 = np.zeros((3, 1)) if guess is None else guess[1].reshape(3, 1).copy()
     if guess is not None:
         flags |= cv2.CALIB_USE_EXTRINSIC_GUESS
+    flags |= _distortion_flags(fit_k3)
     out = cv2.stereoCalibrateExtended(
         obj, _f32(left_px, 2), _f32(right_px, 2), left[0].copy(), left[1].copy(),
         right[0].copy(), right[1].copy(), tuple(image_size_px), R0, T0, flags=flags,
@@ -437,7 +449,7 @@ def _too_few(n_usable: int, n_pairs: int, found_left: int, found_right: int, min
 
 def calibrate(names: Sequence[str], left: Sequence[Detection], right: Sequence[Detection],
               board: Board, *, min_views: int = 8, drop_factor: float = 3.0,
-              drop_min_px: float = 0.5, joint_refinement: bool = True,
+              drop_min_px: float = 0.5, joint_refinement: bool = True, fit_k3: bool = False,
               warn_rms_px: float = 1.0, where: str = "calibration/") -> CalibrationResult:
     """Calibrate a stereo rig from the detections of paired views.
 
@@ -445,7 +457,7 @@ def calibrate(names: Sequence[str], left: Sequence[Detection], right: Sequence[D
     exceeds `drop_factor` x median (and `drop_min_px`) dropped and the calibration redone; then
     the stereo extrinsics with the intrinsics fixed on the pairs seen by both cameras, the same
     dropping; then, if `joint_refinement`, everything refined together (kept only where it
-    lowers the stereo RMS).
+    lowers the stereo RMS). The distortion model is k1 k2 p1 p2, and k3 if `fit_k3`.
 
     Parameters
     ----------
@@ -496,7 +508,7 @@ def calibrate(names: Sequence[str], left: Sequence[Detection], right: Sequence[D
     for cam, corners in (("left", corners_left), ("right", corners_right)):
         views = sorted(corners)
         while True:
-            result = calibrate_mono(obj, [corners[k] for k in views], size)
+            result = calibrate_mono(obj, [corners[k] for k in views], size, fit_k3=fit_k3)
             med = float(np.median(result.view_rms_px))
             limit = _threshold_px(result.view_rms_px, drop_factor, drop_min_px)
             bad = [k for k, e in zip(views, result.view_rms_px, strict=True) if e > limit]
@@ -521,7 +533,7 @@ def calibrate(names: Sequence[str], left: Sequence[Detection], right: Sequence[D
     while True:
         st = _stereo_calibrate(obj, [corners_left[k] for k in pairs],
                                [corners_right[k] for k in pairs], intr_l, intr_r, size,
-                               fix_intrinsics=True)
+                               fix_intrinsics=True, fit_k3=fit_k3)
         worst = st.view_rms_px.max(axis=1)
         med = float(np.median(worst))
         limit = _threshold_px(worst, drop_factor, drop_min_px)
@@ -541,7 +553,8 @@ def calibrate(names: Sequence[str], left: Sequence[Detection], right: Sequence[D
                                   [corners_right[k] for k in pairs],
                                   (fixed.K_left, fixed.dist_left),
                                   (fixed.K_right, fixed.dist_right), size,
-                                  fix_intrinsics=False, guess=(fixed.R, fixed.T))
+                                  fix_intrinsics=False, fit_k3=fit_k3,
+                                  guess=(fixed.R, fixed.T))
         # A joint solve on few views can wander off; keep it only where it fits better.
         if math.isfinite(joint.rms_px) and joint.rms_px <= fixed.rms_px + 1e-9:
             st, method = joint, "joint_refinement"
@@ -566,7 +579,7 @@ def calibrate(names: Sequence[str], left: Sequence[Detection], right: Sequence[D
                              errors[names[k]][0], errors[names[k]][1]) for k in range(n))
     return CalibrationResult(rig, board, mono["left"], mono["right"], method, fixed.rms_px, views,
                              epi, scale, orient, rectify(rig), found_left, found_right,
-                             dropped_mono["left"], dropped_mono["right"], tuple(notes))
+                             dropped_mono["left"], dropped_mono["right"], tuple(notes), fit_k3)
 
 
 def _warnings(rig: StereoRig, orient: OrientationCheck, n_used: int, min_views: int,

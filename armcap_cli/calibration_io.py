@@ -169,6 +169,8 @@ def calibration_dict(result: CalibrationResult) -> dict[str, Any]:
                                        result.dropped_left),
                                       ("right", result.right, result.found_right,
                                        result.dropped_right)):
+        data[cam]["distortion_model"] = ("k1 k2 p1 p2 k3" if result.fit_k3
+                                         else "k1 k2 p1 p2 (k3 fixed at 0)")
         data[cam]["rms_px"] = mono.rms_px
         data[cam]["views_found"] = found
         data[cam]["views_dropped"] = dropped

@@ -71,6 +71,7 @@ class CalibrationSettings:
                                1.0, None)
     drop_min_px: float = _spec("a length in px >= 0", 0.0, None)
     joint_refinement: bool = _spec("true or false")
+    fit_k3: bool = _spec("true or false")
     workers: int = _spec("a whole number >= 0 (0 = one per core)", 0, None)
     try_neighbour_boards: bool = _spec("true or false")
     subpix_window_fraction: float = _spec("a fraction in (0, 0.5] of the corner spacing", 0.0,

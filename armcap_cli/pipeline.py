@@ -127,7 +127,8 @@ def run_calibrate(session_path: Path | None, *, out: Path | None = None,
     result = calibration.calibrate(
         [name for name, _, _ in pairs], dets_left, dets_right, the_board,
         min_views=cal.min_views, drop_factor=cal.drop_factor, drop_min_px=cal.drop_min_px,
-        joint_refinement=cal.joint_refinement, warn_rms_px=cal.warn_rms_px, where=where)
+        joint_refinement=cal.joint_refinement, fit_k3=cal.fit_k3, warn_rms_px=cal.warn_rms_px,
+        where=where)
     # Everything is computed before the first write, so a fault leaves `out` as it was.
     files = calibration_io.render_outputs(result, pairs, dets_left, dets_right,
                                           drop_factor=cal.drop_factor,

@@ -27,6 +27,7 @@ calibration:
   drop_factor: 3.0               # drop views whose RMS reprojection error exceeds factor x median, then redo
   drop_min_px: 0.5               # ... but never drop a view whose RMS is below this many px
   joint_refinement: true         # after the stereo solve with fixed intrinsics, refine everything jointly
+  fit_k3: false                  # fit the r^6 radial term too (k1 k2 p1 p2 otherwise). Only boards reaching the image corners pin it down; elsewhere it bends the lens model up to tens of px off beyond them
   workers: 0                     # processes for corner detection; 0 = one per core
   try_neighbour_boards: true     # when no board is found, try neighbouring corner counts to explain why
   subpix_window_fraction: 0.35   # cornerSubPix half-window as a fraction of the smallest corner spacing in px (stays inside the squares)

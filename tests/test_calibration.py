@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from armcap_cli import calibration as cal
-from armcap_cli import calibration_io, calibration_report, geometry
+from armcap_cli import calibration_io, calibration_report, geometry, triangulation
 from armcap_cli.errors import CalibrationError
 from armcap_cli.rig import StereoRig, rig_from_dict
 
@@ -229,6 +229,37 @@ def test_joint_refinement_off_keeps_the_fixed_intrinsics_solve(scene) -> None:
     assert result.stereo_method == "fixed_intrinsics"
     np.testing.assert_array_equal(result.rig.K_left, result.left.K)
     assert result.rig.rms_px == result.stereo_rms_fixed_px
+
+
+def image_edge_reprojection_px(true_rig: StereoRig, rig: StereoRig) -> np.ndarray:
+    """Reprojection error (px) under `rig` of exact pixel pairs of `true_rig` along the left
+    image's border, 1.5 m away: how well the lens model holds beyond the boards."""
+    w, h = true_rig.image_size_px
+    s = np.linspace(0.0, 1.0, 40)[:, None]
+    border = np.concatenate([s * [w - 10, 0] + [5, 5], s * [w - 10, 0] + [5, h - 5],
+                             s * [0, h - 10] + [5, 5], s * [0, h - 10] + [w - 5, 5]])
+    rays = geometry.undistort_pixels(border, true_rig.K_left, true_rig.dist_left)
+    X = np.c_[rays, np.ones(len(rays))] * 1500.0
+    uv_right = true_rig.camera("right").project(X)
+    seen = np.all((uv_right > 0) & (uv_right < [w, h]), axis=1)
+    return triangulation.triangulate(border[seen], uv_right[seen], rig).reproj_px
+
+
+def test_k3_is_held_at_zero_by_default_and_the_model_holds_beyond_the_boards(scene) -> None:
+    # The boards stay 30 px inside the images, as a person rarely holds them in the corners.
+    # Fitting k3 there bends the model off at the image's edge: 1.2 px here, and up to 48 px
+    # on the synthetic rigs of armcap synth (README, calibrate).
+    rig, _, left, right = scene
+    default = cal.calibrate(names(14), detections(left), detections(right), BOARD)
+    assert default.rig.dist_left[4] == 0.0 and default.rig.dist_right[4] == 0.0
+    assert not default.fit_k3
+    with_k3 = cal.calibrate(names(14), detections(left), detections(right), BOARD, fit_k3=True)
+    assert with_k3.fit_k3 and with_k3.rig.dist_left[4] != 0.0
+    edge_default = image_edge_reprojection_px(rig, default.rig)
+    edge_k3 = image_edge_reprojection_px(rig, with_k3.rig)
+    assert len(edge_default) > 60
+    assert edge_default.max() < 0.2
+    assert edge_k3.max() > 3 * edge_default.max()
 
 
 def test_epipolar_error_is_zero_for_exact_corners_and_grows_with_a_vertical_shift(scene) -> None:

@@ -75,6 +75,9 @@ def test_real_pairs_match_opencvs_reference(real_run) -> None:
         assert K[0, 0] == pytest.approx(ref_K[0, 0], rel=0.01)
         assert K[1, 1] == pytest.approx(ref_K[1, 1], rel=0.01)
         assert data[cam]["rms_px"] <= 1.05 * REF[f"mono_{cam}"]["rms_px"]
+        # The reference fits k3 too; armcap holds it at 0 and fits as well (0.177 px left).
+        assert data[cam]["dist"][4] == 0.0
+        assert data[cam]["distortion_model"] == "k1 k2 p1 p2 (k3 fixed at 0)"
     assert stereo["baseline_mm"] == pytest.approx(REF["stereo"]["fixed_intrinsics"]["baseline"],
                                                   rel=0.01)
     assert [v["name"] for v in data["views"] if v["status"] == "used"] == CANONICAL
