@@ -73,10 +73,13 @@ _FACE_CUT_FRACTION = 0.1
 _CLOTHES_MAX_FRACTION = 0.02
 # ... nor where more of the empty room than this, not skin-coloured before, would become so.
 _ROOM_MAX_FRACTION = 0.02
-# Where more than this share of the clothes is skin-coloured, an edge moves in to the face's
-# `_FACE_KEEP_PERCENTILE` (less `_NARROW_MARGIN`) if that halves the share.
+# Where more than this share of the clothes is skin-coloured, an edge moves in towards the
+# face, to one of its `_FACE_CUT_PERCENTILES` (less `_NARROW_MARGIN`), if the tightest of them
+# halves the share: to the loosest that leaves at most `_CLOTHES_SHARE_SLACK` more of the
+# clothes than the tightest.
 _CLOTHES_NARROW_FRACTION = 0.05
-_FACE_KEEP_PERCENTILE = 5.0
+_FACE_CUT_PERCENTILES = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0)
+_CLOTHES_SHARE_SLACK = 0.005
 _NARROW_MARGIN = 0.005
 
 
@@ -108,8 +111,8 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
     `_CLOTHES_MAX_FRACTION` of them skin: a maroon shirt lies just beyond g_min, and the shaded
     chin or the collar in the face's box would otherwise take the box out to it, the shirt would
     join the face, and the head would be lost. Where more than `_CLOTHES_NARROW_FRACTION` of
-    the clothes lie inside the box (skin-coloured stripes), an edge moves in to the face's
-    `_FACE_KEEP_PERCENTILE` where that halves their share.
+    the clothes lie inside the box (skin-coloured stripes), an edge moves in to the face's 5th
+    percentile where that halves their share, or less far where that takes out as many of them.
 
     `room_rg` (2, N) are chromaticities of the empty room (`room_colours`). Nor does an edge
     move out where more than `_ROOM_MAX_FRACTION` of the room, not skin under the default box,
@@ -152,16 +155,23 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
     # that takes most of the clothes out and leaves the face whole.
     worn = _in_box(*cloth, out).mean()
     if worn > _CLOTHES_NARROW_FRACTION:
-        q = _FACE_KEEP_PERCENTILE
         for k, (v, lo) in enumerate(((rs, True), (rs, False), (gs, True), (gs, False))):
-            edge = float(np.percentile(v, q if lo else 100.0 - q))
-            edge = edge - _NARROW_MARGIN if lo else edge + _NARROW_MARGIN
-            if (edge <= out[k]) if lo else (edge >= out[k]):
+            trials = []   # (box, clothes share), loosest cut first
+            for q in _FACE_CUT_PERCENTILES:
+                edge = float(np.percentile(v, q if lo else 100.0 - q))
+                edge = edge - _NARROW_MARGIN if lo else edge + _NARROW_MARGIN
+                if (edge <= out[k]) if lo else (edge >= out[k]):
+                    continue
+                trial = out.copy()
+                trial[k] = edge
+                trials.append((trial, _in_box(*cloth, trial).mean()))
+            if not trials or trials[-1][1] >= 0.5 * worn:
                 continue
-            trial = out.copy()
-            trial[k] = edge
-            if _in_box(*cloth, trial).mean() < 0.5 * worn:
-                out, worn = trial, _in_box(*cloth, trial).mean()
+            # The face's cut-off pixels are its shaded rim, on one side: the head's centre
+            # moves away from them. The loosest cut that takes out about as many clothes as
+            # the tightest one does.
+            enough = trials[-1][1] + _CLOTHES_SHARE_SLACK
+            out, worn = next((t, w) for t, w in trials if w <= enough)
     return out
 
 

@@ -193,6 +193,34 @@ def test_the_box_narrows_towards_the_face_where_the_clothes_are_skin_coloured(se
                                                   clothes), default)
 
 
+def test_the_box_narrows_no_further_than_the_clothes_need(settings) -> None:
+    # The face of the test above with a shaded rim (r 0.432-0.44, 5 % of it) and stripes at
+    # r 0.415-0.425. Cutting at the face's 5th percentile would take most of the rim too: the
+    # face's centre moves to its lit side. The loosest cut that takes out the stripes keeps it.
+    skin = settings.segment.skin
+    rng = np.random.default_rng(4)
+    frame = _image(90, 80)
+    r_face = rng.uniform(0.44, 0.49, (30, 30))
+    r_face[:, :2] = rng.uniform(0.432, 0.44, (30, 2))     # the shaded rim, at its left
+    r_face[:, 2] = 0.4401
+    frame[10:40, 25:55] = np.round(_bgr_of(r_face, rng.uniform(0.29, 0.32, (30, 30))))
+    changed = np.zeros(frame.shape[:2], bool)
+    changed[10:90] = True
+    clothes = np.zeros_like(changed)
+    clothes[45:90] = True
+    stripes = np.where((np.arange(80) // 8) % 2 == 0, 1.0, 0.0)[None, :] * np.ones((45, 1))
+    frame[45:90] = np.round(np.where(
+        stripes[..., None] > 0,
+        _bgr_of(rng.uniform(0.415, 0.425, (45, 80)), np.full((45, 80), 0.30)),
+        np.full((45, 80, 3), 60.0)))
+    box = skin_colour.face_skin_box(frame, np.ones(3), np.array([20, 5, 60, 44]), changed,
+                                    skin, clothes)
+    assert box is not None and 0.425 < box[0] < 0.432
+    learnt = skin_colour.skin_mask(frame, skin_colour.box_settings(skin, box))
+    assert learnt[45:].mean() < 0.02
+    assert learnt[10:40, 25:27].mean() > 0.95 and learnt[10:40, 25:55].mean() > 0.99
+
+
 def test_a_learnt_box_is_forgotten_after_frames_without_a_head(settings, rig) -> None:
     # A learnt box that let the shirt join the face loses the head; after
     # `_BOX_RESET_MISSES` frames in a row without one, the default box is back.
