@@ -88,6 +88,8 @@ class SkinSettings:
     min_intensity: int = _spec("a sum R+G+B in [0, 765]", 0, 765)
     min_relative_intensity: float = _spec("a fraction in [0, 1] of the blob's median R+G+B",
                                           0.0, 1.0)
+    hair_relative_intensity: float = _spec("a fraction in [0, 1] of the head's median R+G+B "
+                                           "(0 = off)", 0.0, 1.0)
     balance_cameras: bool = _spec("true or false")
     balance_max_gain: float = _spec("a factor >= 1", 1.0, None)
     adapt_to_face: bool = _spec("true or false")

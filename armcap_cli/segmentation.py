@@ -57,6 +57,7 @@ from armcap_cli.rig import CAMERAS, StereoRig
 from armcap_cli.skin_blobs import (
     SkinBlobs,
     blob_cells_of,
+    centre_below_hair,
     complete_cut_centre,
     find_blobs,
     hand_outline,
@@ -567,6 +568,9 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         head_part, hand_part = parts[c]
         h_uv, h_area = (head_part.uv_px, head_part.area_px) if head_part else \
             (np.full(2, np.nan), np.nan)
+        if head_part and seg.skin.hair_relative_intensity > 0:
+            h_uv = centre_below_hair(head_part, blobs[c].intensity,
+                                     darker_than=seg.skin.hair_relative_intensity)
         d_uv, d_area = (hand_part.uv_px, hand_part.area_px) if hand_part else \
             (np.full(2, np.nan), np.nan)
         if hand_part and seg.hand_centre == "outline":

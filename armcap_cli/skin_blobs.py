@@ -143,6 +143,39 @@ def measure_part(blobs: SkinBlobs, index: int, *, min_relative_intensity: float 
                     np.array([xs.min(), ys.min(), xs.max(), ys.max()], np.float64))
 
 
+def centre_below_hair(part: BlobPart, intensity: np.ndarray, *, darker_than: float,
+                      min_rows: int = 3) -> np.ndarray:
+    """(2,) centre of mass of a head blob's pixels less the band of hair on top of the face.
+
+    Brown hair can have the chromaticity of skin and more than half its brightness, so the
+    relative-intensity test keeps it, and the head's centre rises by a third of the band's
+    height. Its place tells it apart: a band of rows at the top of the blob, each darker (by
+    its median R+G+B) than `darker_than` x the blob's median. The band ends at the row of the
+    upper half that has the most dark rows above it and the fewest bright ones (a stray bright
+    first row of the hair's edge does not end it); it must be `min_rows` rows or more. Shading
+    within the face is gentler and runs across it, and light from above brightens the brow.
+    """
+    if part.ys.size == 0:
+        return part.uv_px
+    lum = intensity[part.ys, part.xs]
+    rows = part.ys - part.ys.min()
+    n_top = (int(rows.max()) + 1) // 2
+    if n_top < min_rows:
+        return part.uv_px
+    median = float(np.median(lum))
+    vote = np.zeros(n_top)
+    for r in range(n_top):
+        on_row = lum[rows == r]
+        if on_row.size:
+            vote[r] = 1.0 if float(np.median(on_row)) < darker_than * median else -1.0
+    score = np.cumsum(vote)
+    end = int(np.argmax(score))
+    if score[end] < min_rows:
+        return part.uv_px
+    keep = rows > end
+    return np.array([part.xs[keep].mean(), part.ys[keep].mean()])
+
+
 def refine_centroid(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
                     ) -> tuple[np.ndarray, float]:
     """Centre of mass (2,) px and area px of blob `index` at full resolution in its window

@@ -606,6 +606,37 @@ def test_refinement_takes_the_ragged_edge_but_not_a_neighbour() -> None:
     assert area == 19 * 19 and np.allclose(uv, [17.0, 17.0])
 
 
+def test_a_band_of_skin_coloured_hair_on_top_of_the_face_leaves_its_centre() -> None:
+    # Brown hair of skin chromaticity at 0.55 of the face's brightness: over half, so the
+    # relative-intensity test keeps it. A band of rows on top of the face is hair; a stray bright
+    # first row (the hair's lit edge) does not end it.
+    mask = np.zeros((60, 50), bool)
+    mask[4:56, 10:40] = True
+    lum = np.full((60, 50), 400.0, np.float32)
+    lum[4:16] = 220.0                # 12 rows of hair
+    lum[4] = 390.0
+    b = skin_blobs.find_blobs(mask, downsample=1, intensity=lum)
+    part = skin_blobs.measure_part(b, 0, min_relative_intensity=0.5)
+    assert part.uv_px[1] == pytest.approx(29.5)        # the hair in: 4 px above the face's
+    uv = skin_blobs.centre_below_hair(part, lum, darker_than=0.75)
+    assert uv == pytest.approx([24.5, 35.5])          # rows 16-55: the face alone
+    # Shading across the face (its left half at 0.7), or a darker chin, is not hair.
+    lum2 = np.full((60, 50), 400.0, np.float32)
+    lum2[:, 10:25] = 280.0
+    lum2[44:56] = 250.0
+    b2 = skin_blobs.find_blobs(mask, downsample=1, intensity=lum2)
+    part2 = skin_blobs.measure_part(b2, 0, min_relative_intensity=0.5)
+    assert skin_blobs.centre_below_hair(part2, lum2, darker_than=0.75) == \
+        pytest.approx(part2.uv_px)
+    # Two dark rows are not a band.
+    lum3 = np.full((60, 50), 400.0, np.float32)
+    lum3[4:6] = 220.0
+    b3 = skin_blobs.find_blobs(mask, downsample=1, intensity=lum3)
+    part3 = skin_blobs.measure_part(b3, 0)
+    assert skin_blobs.centre_below_hair(part3, lum3, darker_than=0.75) == \
+        pytest.approx(part3.uv_px)
+
+
 def test_relative_intensity_drops_dark_hair_from_the_centroid() -> None:
     mask = np.ones((40, 40), bool)
     lum = np.full((40, 40), 400.0, np.float32)
@@ -1015,5 +1046,6 @@ def test_settings_schema_knows_the_new_keys() -> None:
               "segment.min_torso_support", "segment.skin.min_relative_intensity",
               "segment.skin_change_threshold", "segment.skin.balance_cameras",
               "segment.skin.balance_max_gain", "segment.skin.adapt_to_face",
-              "segment.skin.adapt_max_widening", "segment.skin.adapt_margin"):
+              "segment.skin.adapt_max_widening", "segment.skin.adapt_margin",
+              "segment.skin.hair_relative_intensity"):
         assert k in keys
