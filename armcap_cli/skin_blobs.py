@@ -148,12 +148,12 @@ def centre_below_hair(part: BlobPart, intensity: np.ndarray, *, darker_than: flo
     """(2,) centre of mass of a head blob's pixels less the band of hair on top of the face.
 
     Brown hair can have the chromaticity of skin and more than half its brightness, so the
-    relative-intensity test keeps it, and the head's centre rises by a third of the band's
-    height. Its place tells it apart: a band of rows at the top of the blob, each darker (by
-    its median R+G+B) than `darker_than` x the blob's median. The band ends at the row of the
-    upper half that has the most dark rows above it and the fewest bright ones (a stray bright
-    first row of the hair's edge does not end it); it must be `min_rows` rows or more. Shading
-    within the face is gentler and runs across it, and light from above brightens the brow.
+    relative-intensity test keeps it, and the head's centre rises by half the band's height.
+    Its place tells it apart: a band of rows at the top of the blob, each darker (by its median
+    R+G+B) than `darker_than` x the blob's median. The band ends at the row of the upper half
+    that has the most dark rows above it and the fewest bright ones (a stray bright first row,
+    the hair's lit edge, does not end it); it must be `min_rows` rows or more. Shading within
+    the face is gentler and runs across it, and light from above brightens the brow.
     """
     if part.ys.size == 0:
         return part.uv_px
