@@ -606,6 +606,27 @@ def test_refinement_takes_the_ragged_edge_but_not_a_neighbour() -> None:
     assert area == 19 * 19 and np.allclose(uv, [17.0, 17.0])
 
 
+@pytest.mark.xfail(strict=True, reason="open: the refinement takes one ring of empty cells; "
+                   "following the skin further brought a sleeve's stripes back (README)")
+def test_a_narrow_hand_is_measured_by_its_pixels_beyond_its_cells() -> None:
+    # A hand at the top of the image: its fist fills 3x2 coarse cells, and its edge-on part
+    # below, 6 px wide across two cell columns, fills none of its cells by half. The refinement
+    # follows the skin it touches for a few cells; a speck three rows of empty cells further
+    # down, not touching it, stays out.
+    mask = np.zeros((80, 64), bool)
+    mask[0:16, 8:32] = True          # the fist: 24 x 16
+    mask[16:40, 13:19] = True        # the edge-on part, cells (x 8-15, 16-23) 3 and 3 px full
+    mask[64:68, 14:18] = True        # a speck of skin
+    b = skin_blobs.find_blobs(mask, downsample=8, min_cell_fill=0.5)
+    hand = int(np.argmax(b.areas_px))
+    assert b.bboxes_px[hand][3] == 16        # the coarse blob ends with the fist
+    part = skin_blobs.measure_part(b, hand)
+    assert part.area_px == 24 * 16 + 24 * 6
+    want = (np.array([20.0 - 0.5, 8.0 - 0.5]) * 384 + np.array([16.0 - 0.5, 28.0 - 0.5]) * 144)
+    assert part.uv_px == pytest.approx(want / 528)
+    assert part.extent_px[3] == 39
+
+
 def test_a_band_of_skin_coloured_hair_on_top_of_the_face_leaves_its_centre() -> None:
     # Brown hair of skin chromaticity at 0.55 of the face's brightness: over half, so the
     # relative-intensity test keeps it. A band of rows on top of the face is hair; a stray bright
