@@ -259,6 +259,9 @@ def summary_table(result: CalibrationResult, where: str) -> str:
          f"{rig.K_right[0, 0]:.1f}, {rig.K_right[1, 1]:.1f}", ""),
         ("cx, cy (px)", f"{rig.K_left[0, 2]:.1f}, {rig.K_left[1, 2]:.1f}",
          f"{rig.K_right[0, 2]:.1f}, {rig.K_right[1, 2]:.1f}", ""),
+        ("k1, k2", f"{rig.dist_left[0]:+.3f}, {rig.dist_left[1]:+.3f}",
+         f"{rig.dist_right[0]:+.3f}, {rig.dist_right[1]:+.3f}",
+         "k3 fitted" if result.fit_k3 else "k3 held at 0"),
     ]
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = [f"calibration of {where}: board {result.board.label}, square "

@@ -112,7 +112,8 @@ def test_real_run_writes_every_artefact_and_the_one_loader_reads_it(real_run) ->
 def test_real_run_prints_the_summary_table(real_run) -> None:
     _, result = real_run
     out = result.output
-    for words in ("views found", "13/13", "RMS reproj. (px)", "fx, fy (px)", "baseline",
+    for words in ("views found", "13/13", "RMS reproj. (px)", "fx, fy (px)", "k3 held at 0",
+                  "baseline",
                   "squares", "epipolar error", "scale check", "orientation",
                   "calibrated: 13 of 13 pairs used, stereo RMS"):
         assert words in out, words
