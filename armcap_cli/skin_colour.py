@@ -157,9 +157,9 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
     if worn > _CLOTHES_NARROW_FRACTION:
         for k, (v, lo) in enumerate(((rs, True), (rs, False), (gs, True), (gs, False))):
             trials = []   # (box, clothes share), loosest cut first
-            for q in _FACE_CUT_PERCENTILES:
-                edge = float(np.percentile(v, q if lo else 100.0 - q))
-                edge = edge - _NARROW_MARGIN if lo else edge + _NARROW_MARGIN
+            qs = np.asarray(_FACE_CUT_PERCENTILES)
+            for edge in np.percentile(v, qs if lo else 100.0 - qs):   # one sort for all
+                edge = float(edge) - _NARROW_MARGIN if lo else float(edge) + _NARROW_MARGIN
                 if (edge <= out[k]) if lo else (edge >= out[k]):
                     continue
                 trial = out.copy()
