@@ -23,14 +23,15 @@ class BodyTemplate:
     box_px: tuple[int, int, int, int] | None = None
     crops: tuple[np.ndarray, ...] = ()
     age: int = 0
-    # (known, hi, lo) of the crops' median, kept with them (`_template_bounds`); None when empty.
-    bounds: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    # (known, hi, lo, median) of the crops, kept with them (`_template_bounds`); None when
+    # empty.
+    bounds: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 def _template_bounds(crops: tuple[np.ndarray, ...]
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Where the crops' per-pixel median is known, and its 3x3 maximum and minimum (what a
-    pixel may be and not have changed)."""
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Where the crops' per-pixel median is known, its 3x3 maximum and minimum (what a pixel
+    may be and not have changed), and the median itself."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)   # pixels no crop has seen
         ref = np.nanmedian(np.stack(crops), axis=0)
@@ -38,7 +39,22 @@ def _template_bounds(crops: tuple[np.ndarray, ...]
     k = np.ones((3, 3), np.uint8)
     hi = cv2.dilate(np.where(known, ref, 0.0).astype(np.float32), k)
     lo = cv2.erode(np.where(known, ref, 255.0).astype(np.float32), k)
-    return known, hi, lo
+    return known, hi, lo, ref
+
+
+# Pixels darker than this (grey levels) in the template do not vote on the frame's gain.
+_GAIN_MIN_GREY = 30.0
+
+
+def _frame_gain(crop: np.ndarray, known: np.ndarray, ref: np.ndarray) -> float:
+    """The frame's brightness relative to the template: the median ratio of crop to template
+    over the pixels both know. The arm covers a minority of the box, so the median is the
+    body's, and the lamp's flicker (a few per cent per frame) is taken out before comparing:
+    uncorrected, a face of grey 180 lit 6 % brighter differs by 11 levels everywhere."""
+    m = known & np.isfinite(crop) & (ref > _GAIN_MIN_GREY)
+    if m.sum() < 50:
+        return 1.0
+    return float(np.median(crop[m] / ref[m]))
 
 
 def head_relative_crop(grey_half: np.ndarray, anchor_px: np.ndarray,
@@ -86,6 +102,8 @@ def body_changes(frame_bgr: np.ndarray, anchor_px: np.ndarray, body_area: np.nda
                               threshold=threshold, min_crops=min_crops)
     age = template.age + 1
     crops, bounds = template.crops, template.bounds
+    if bounds is not None:
+        crop = crop / _frame_gain(crop, bounds[0], bounds[3])   # kept at the template's light
     if age >= stride or not crops:
         # The median changes only with the crops: it is worked out here, once per crop kept.
         crops, age = (*crops, crop)[-history:], 0
@@ -104,11 +122,13 @@ def template_changes(crop: np.ndarray, anchor_px: np.ndarray, area: np.ndarray,
                      ) -> np.ndarray | None:
     """(H, W) bool: where the head-relative `crop` (`head_relative_crop` of the template's box
     at `anchor_px`) differs from the template (see `body_changes`), within `area`; None until
-    the template holds `min_crops` crops. The template is not changed."""
+    the template holds `min_crops` crops. The crop is first brought to the template's light
+    (`_frame_gain`). The template is not changed."""
     change = None
     if len(template.crops) >= min_crops and template.box_px is not None:
         box = template.box_px
-        known, hi, lo = template.bounds or _template_bounds(template.crops)
+        known, hi, lo, ref = template.bounds or _template_bounds(template.crops)
+        crop = crop / _frame_gain(crop, known, ref)
         k = np.ones((3, 3), np.uint8)
         diff = np.maximum(crop - hi, lo - crop)
         moved = ((diff > threshold) & known & np.isfinite(crop)).astype(np.uint8)

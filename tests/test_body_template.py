@@ -153,6 +153,27 @@ def test_the_template_moves_with_the_head(rng) -> None:
     assert stuck[moved].mean() > 0.05
 
 
+def test_the_lamps_flicker_is_not_change(rng) -> None:
+    # The template learnt under a lamp whose brightness wanders by a few per cent a frame; then
+    # a frame 8 % brighter, and one 8 % darker, each with a sleeve across the torso. Grey 160
+    # checks are then 13 levels off, over the threshold of 10: uncorrected, the whole torso is
+    # change and the sleeve is lost in it. The frame's gain is taken out first.
+    template = body_template.BodyTemplate()
+    for k in range(20):
+        dx, dy = SWAY_PX[k % len(SWAY_PX)]
+        gain = 1.0 + 0.03 * np.sin(1.7 * k)
+        _, template = body_template.body_changes(_bgr(gain * _scene(dx, dy), rng), ANCHOR_PX,
+                                                _area(), template, **TEMPLATE)
+    area = _area()
+    dark = _bar(slice(130, 152), slice(40, 280))
+    for gain in (1.08, 0.92):
+        grey = _scene()
+        grey[dark] = 35.0
+        change = _changes(gain * grey, rng, template)
+        assert change[dark & area].mean() > 0.7, gain
+        assert change[area & ~dark].mean() < 0.02, gain
+
+
 def test_an_arm_passing_while_learning_stays_out_of_the_template(rng) -> None:
     # The arm crosses the torso from top to bottom while the template is learnt, and a bright
     # logo sits still on the shirt in every frame. The median keeps the logo and drops the arm:
