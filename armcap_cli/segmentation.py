@@ -447,7 +447,7 @@ def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.
         kept = face_of_merged_skin(frames_bgr[c], skin, face, core, change)
         out.append(find_blobs(skin & ~kept, downsample=seg.downsample,
                               min_cell_fill=seg.min_cell_fill, open_cells=seg.open_cells,
-                              intensity=blobs[c].intensity))
+                              intensity=blobs[c].intensity, image_bgr=frames_bgr[c]))
     return out[0], out[1]
 
 
@@ -516,7 +516,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     blobs = tuple(find_blobs(subject_skin(skin_mask(f, sk, b.gain_bgr), b, ch),
                              downsample=seg.downsample, min_cell_fill=seg.min_cell_fill,
                              open_cells=seg.open_cells,
-                             intensity=frame_intensity(f))
+                             intensity=frame_intensity(f), image_bgr=f)
                   for f, b, ch, sk in zip(frames_bgr, backgrounds, changed, skins, strict=True))
     kw = dict(margin_px=seg.search_margin_px, growth=seg.search_growth)
     head_win = tuple(search_window(t, frame, size, **kw) for t in state.head)

@@ -11,6 +11,7 @@ import numpy as np
 
 from armcap_cli.arrays import frozen
 from armcap_cli.config import BlobShape
+from armcap_cli.skin_colour import chromaticity
 
 
 @dataclass(frozen=True)
@@ -27,10 +28,11 @@ class SkinBlobs:
     fill: np.ndarray          # (B,) float64 area / area of the moment ellipse, ~1 for an ellipse
     intensity: np.ndarray     # (H, W) float32 R+G+B of the image, for the refinement
     skin_cells: np.ndarray    # (h, w) bool coarse cells that were skin before any opening
+    image_bgr: np.ndarray     # (H, W, 3) uint8 the image, or (0, 0, 3) when not given
 
     def __post_init__(self) -> None:
         for name in ("mask", "labels", "areas_px", "centroids_px", "bboxes_px", "elongation",
-                     "fill", "intensity", "skin_cells"):
+                     "fill", "intensity", "skin_cells", "image_bgr"):
             object.__setattr__(self, name, frozen(getattr(self, name)))
 
     def __len__(self) -> int:
@@ -58,11 +60,13 @@ _OPEN_PX = 4.0
 
 
 def find_blobs(mask: np.ndarray, *, downsample: int, min_cell_fill: float = 0.5,
-               open_cells: bool = False, intensity: np.ndarray | None = None) -> SkinBlobs:
+               open_cells: bool = False, intensity: np.ndarray | None = None,
+               image_bgr: np.ndarray | None = None) -> SkinBlobs:
     """Label skin blobs on the mask shrunk by `downsample` (a cell is skin when at least
     `min_cell_fill` of its pixels are), then measure each at full resolution.
 
     `intensity` (H, W) is R+G+B of the image (for `refine_centroid`); all ones if not given.
+    `image_bgr` (H, W, 3) is the image, whose colours `blob_pixels` compares.
     """
     f = int(downsample)
     coarse = skin_cells = _coarse(mask, f, min_cell_fill)
@@ -107,10 +111,12 @@ def find_blobs(mask: np.ndarray, *, downsample: int, min_cell_fill: float = 0.5,
     empty = cnt == 0
     if intensity is None:
         intensity = np.ones(mask.shape, np.float32)
+    if image_bgr is None:
+        image_bgr = np.zeros((0, 0, 3), np.uint8)
     return SkinBlobs(mask, labels, f, cnt, np.stack([mx, my], axis=-1).reshape(n, 2),
                      np.stack([x0, y0, x1, y1], axis=-1).astype(np.int64).reshape(n, 4),
                      np.where(empty, np.inf, elong), np.where(empty, 0.0, fill),
-                     intensity.astype(np.float32, copy=False), skin_cells)
+                     intensity.astype(np.float32, copy=False), skin_cells, image_bgr)
 
 
 def shape_fits(blobs: SkinBlobs, shape: BlobShape) -> np.ndarray:
@@ -269,30 +275,87 @@ def blob_cells_of(blobs: SkinBlobs, index: int, *, grow: int = 0) -> np.ndarray:
     return np.repeat(np.repeat(cells.astype(bool), f, axis=0), f, axis=1)[:h, :w]
 
 
+# How many coarse cells beyond a blob's ring of empty cells `blob_pixels` follows its skin.
+_REACH_CELLS = 2
+
+
+# A part followed beyond a cut blob's cells must have the blob's chromaticity within this: a
+# bare forearm is 0.01 off its hand in r, a sleeve's mauve stripe 0.046.
+_REACH_MAX_CHROMA = 0.02
+
+
+def _same_colour(blobs: SkinBlobs, own: np.ndarray, far: np.ndarray,
+                 origin: tuple[int, int]) -> np.ndarray:
+    """(h, w) bool over the window at `origin` (x, y): the pieces of `far` (4-connected) whose
+    median chromaticity (r, g) is within `_REACH_MAX_CHROMA` of that of the blob's `own` pixels
+    (those of its cells: its ring may hold a stripe's); all of `far` when the blobs have no
+    image."""
+    if blobs.image_bgr.size == 0 or not own.any():
+        return far
+    x0, y0 = origin
+    hw, ww = own.shape
+    r, g, _ = chromaticity(blobs.image_bgr[y0:y0 + hw, x0:x0 + ww])
+    ref = np.array([np.median(r[own]), np.median(g[own])])
+    n, pieces = cv2.connectedComponents(far.astype(np.uint8), connectivity=4)
+    keep = np.zeros(n, bool)
+    for k in range(1, n):
+        on = pieces == k
+        colour = np.array([np.median(r[on]), np.median(g[on])])
+        keep[k] = np.abs(colour - ref).max() <= _REACH_MAX_CHROMA
+    return keep[pieces]
+
+
 def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Full-resolution skin pixels (xs, ys) (N,) int64 of blob `index` in its window.
 
-    The window is the blob's box grown by one coarse cell; it takes the skin pixels of the
-    blob's cells and of the empty cells around them (the blob's ragged edge, which the coarse
-    grid dropped), never those of another blob. Pixels darker than `min_relative_intensity`
-    times the blob's median R+G+B are left out: dark hair has the chromaticity of skin, and
-    only its darkness relative to the face tells it apart.
+    The window takes the skin pixels of the blob's cells and of the empty cells around them
+    (the blob's ragged edge, which the coarse grid dropped), never those of another blob.
+    Pixels darker than `min_relative_intensity` times the blob's median R+G+B are left out:
+    dark hair has the chromaticity of skin, and only its darkness relative to the face tells it
+    apart.
+
+    A blob the image border cuts is followed further: its inner edge must be the object's own
+    (`complete_cut_centre` measures from it). A hand raised out of the image keeps only its
+    fist in the coarse blob: the forearm below, two cells wide, does not survive the opening,
+    or fills none of its cells by half when edge-on. Its skin is followed (4-connected) for
+    `_REACH_CELLS` more cells, where it is thicker than half a cell (see below) and of the
+    blob's colour (`_same_colour`: a sleeve's skin-coloured stripe is not). A blob inside
+    the image is not: what joins it there is as often a shirt's skin-coloured stripe, as thick
+    as a forearm, that the opening cut off.
     """
     f = blobs.downsample
     h, w = blobs.mask.shape
+    hc, wc = blobs.labels.shape
     x0, y0, x1, y1 = (int(v) for v in blobs.bboxes_px[index])
-    cx0, cy0 = max(x0 // f - 1, 0), max(y0 // f - 1, 0)
-    cx1 = min(-(-x1 // f) + 1, blobs.labels.shape[1])
-    cy1 = min(-(-y1 // f) + 1, blobs.labels.shape[0])
+    cut = x0 <= 0 or y0 <= 0 or x1 >= w or y1 >= h
+    pad = 1 + _REACH_CELLS if cut else 1
+    cx0, cy0 = max(x0 // f - pad, 0), max(y0 // f - pad, 0)
+    cx1, cy1 = min(-(-x1 // f) + pad, wc), min(-(-y1 // f) + pad, hc)
     lab = blobs.labels[cy0:cy1, cx0:cx1]
     own = (lab == index + 1).astype(np.uint8)
     # Empty neighbours include cells the opening removed: the corners of a face go with them.
-    grown = cv2.dilate(own, np.ones((3, 3), np.uint8)).astype(bool) & ((lab == 0) | (own > 0))
-    cells = np.repeat(np.repeat(grown, f, axis=0), f, axis=1)
+    ring = cv2.dilate(own, np.ones((3, 3), np.uint8)).astype(bool) & ((lab == 0) | (own > 0))
     fy0, fx0 = cy0 * f, cx0 * f
     fy1, fx1 = min(cy1 * f, h), min(cx1 * f, w)
-    sel = cells[: fy1 - fy0, : fx1 - fx0] & blobs.mask[fy0:fy1, fx0:fx1]
+
+    def full(cells: np.ndarray) -> np.ndarray:
+        return np.repeat(np.repeat(cells, f, axis=0), f, axis=1)[: fy1 - fy0, : fx1 - fx0]
+
+    skin = blobs.mask[fy0:fy1, fx0:fx1]
+    sel = full(ring) & skin
+    if cut and sel.any():
+        reach = cv2.dilate(own, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8)).astype(bool) \
+            & (lab == 0) & ~ring
+        # Only skin thicker than half a cell, which a cell would keep had it fallen within one:
+        # not the 1-2 px skin-coloured rims that JPEG and antialiasing leave along a sleeve.
+        k = f // 2 + 1
+        far = cv2.morphologyEx((full(reach) & skin).astype(np.uint8), cv2.MORPH_OPEN,
+                               np.ones((k, k), np.uint8)).astype(bool)
+        n, comp = cv2.connectedComponents((sel | far).astype(np.uint8), connectivity=4)
+        touches = np.zeros(n, bool)
+        touches[np.unique(comp[sel])] = True
+        sel |= far & touches[comp] & _same_colour(blobs, full(own > 0) & skin, far, (fx0, fy0))
     if min_relative_intensity > 0 and sel.any():
         lum = blobs.intensity[fy0:fy1, fx0:fx1]
         sel &= lum >= min_relative_intensity * float(np.median(lum[sel]))

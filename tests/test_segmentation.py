@@ -606,25 +606,46 @@ def test_refinement_takes_the_ragged_edge_but_not_a_neighbour() -> None:
     assert area == 19 * 19 and np.allclose(uv, [17.0, 17.0])
 
 
-@pytest.mark.xfail(strict=True, reason="open: the refinement takes one ring of empty cells; "
-                   "following the skin further brought a sleeve's stripes back (README)")
-def test_a_narrow_hand_is_measured_by_its_pixels_beyond_its_cells() -> None:
-    # A hand at the top of the image: its fist fills 3x2 coarse cells, and its edge-on part
-    # below, 6 px wide across two cell columns, fills none of its cells by half. The refinement
-    # follows the skin it touches for a few cells; a speck three rows of empty cells further
-    # down, not touching it, stays out.
+def test_a_hand_the_border_cuts_is_measured_by_its_pixels_beyond_its_cells() -> None:
+    # A hand raised out of the top of the image: its fist fills 3x2 coarse cells, and its
+    # edge-on part below, 6 px wide across two cell columns, fills none of its cells by half.
+    # The inner edge of a cut blob must be the object's own (`complete_cut_centre`), so its
+    # skin is followed for a few cells; a speck three rows of empty cells further down, not
+    # touching it, stays out, and so does a 2 px rim (JPEG's along a sleeve) beyond the fist's
+    # ring of empty cells.
     mask = np.zeros((80, 64), bool)
     mask[0:16, 8:32] = True          # the fist: 24 x 16
     mask[16:40, 13:19] = True        # the edge-on part, cells (x 8-15, 16-23) 3 and 3 px full
+    mask[16:34, 28:30] = True        # a rim, 2 px wide: rows 16-23 in the ring, 24-33 beyond
     mask[64:68, 14:18] = True        # a speck of skin
     b = skin_blobs.find_blobs(mask, downsample=8, min_cell_fill=0.5)
     hand = int(np.argmax(b.areas_px))
     assert b.bboxes_px[hand][3] == 16        # the coarse blob ends with the fist
     part = skin_blobs.measure_part(b, hand)
-    assert part.area_px == 24 * 16 + 24 * 6
-    want = (np.array([20.0 - 0.5, 8.0 - 0.5]) * 384 + np.array([16.0 - 0.5, 28.0 - 0.5]) * 144)
-    assert part.uv_px == pytest.approx(want / 528)
+    assert part.area_px == 24 * 16 + 24 * 6 + 2 * 8
+    want = (np.array([20.0 - 0.5, 8.0 - 0.5]) * 384 + np.array([16.0 - 0.5, 28.0 - 0.5]) * 144
+            + np.array([29.0 - 0.5, 20.0 - 0.5]) * 16)
+    assert part.uv_px == pytest.approx(want / 544)
     assert part.extent_px[3] == 39
+    # With the image: a forearm of about the fist's colour (0.012 off in r) is followed, a
+    # sleeve's mauve stripe in its place (0.046 off in r, 0.066 in g) is not.
+    for fist_bgr, part_bgr, followed in (((100, 175, 230), (100, 170, 215), True),
+                                         ((70, 150, 200), (120, 125, 185), False)):
+        image = np.zeros((80, 64, 3), np.uint8)
+        image[mask] = fist_bgr
+        image[16:40, 13:19] = part_bgr
+        bc = skin_blobs.find_blobs(mask, downsample=8, min_cell_fill=0.5, image_bgr=image)
+        coloured = skin_blobs.measure_part(bc, int(np.argmax(bc.areas_px)))
+        assert (coloured.extent_px[3] == 39) == followed, part_bgr
+        assert coloured.area_px == 24 * 16 + 2 * 8 + (24 * 6 if followed else 8 * 6)
+    # The same blob inside the image is not followed: there, what joins it beyond its ring of
+    # cells is as often a shirt's skin-coloured stripe that the opening cut off.
+    inside = np.zeros((96, 64), bool)
+    inside[16:96 - 16] = mask[:64]
+    b2 = skin_blobs.find_blobs(inside, downsample=8, min_cell_fill=0.5)
+    part2 = skin_blobs.measure_part(b2, int(np.argmax(b2.areas_px)))
+    assert part2.extent_px[3] == 16 + 23     # the ring of empty cells below the fist, no more
+    assert part2.area_px == 24 * 16 + 8 * 6 + 2 * 8
 
 
 def test_a_band_of_skin_coloured_hair_on_top_of_the_face_leaves_its_centre() -> None:
