@@ -27,12 +27,11 @@ class SkinBlobs:
     elongation: np.ndarray    # (B,) float64 ratio of principal axes, >= 1
     fill: np.ndarray          # (B,) float64 area / area of the moment ellipse, ~1 for an ellipse
     intensity: np.ndarray     # (H, W) float32 R+G+B of the image, for the refinement
-    skin_cells: np.ndarray    # (h, w) bool coarse cells that were skin before any opening
     image_bgr: np.ndarray     # (H, W, 3) uint8 the image, or (0, 0, 3) when not given
 
     def __post_init__(self) -> None:
         for name in ("mask", "labels", "areas_px", "centroids_px", "bboxes_px", "elongation",
-                     "fill", "intensity", "skin_cells", "image_bgr"):
+                     "fill", "intensity", "image_bgr"):
             object.__setattr__(self, name, frozen(getattr(self, name)))
 
     def __len__(self) -> int:
@@ -69,7 +68,7 @@ def find_blobs(mask: np.ndarray, *, downsample: int, min_cell_fill: float = 0.5,
     `image_bgr` (H, W, 3) is the image, whose colours `blob_pixels` compares.
     """
     f = int(downsample)
-    coarse = skin_cells = _coarse(mask, f, min_cell_fill)
+    coarse = _coarse(mask, f, min_cell_fill)
     if open_cells:
         # A morphological opening with a cross on the coarse grid: single cells and diagonal
         # chains (a skin-coloured check or stripe of a shirt, noise) go, a face or hand stays.
@@ -116,7 +115,7 @@ def find_blobs(mask: np.ndarray, *, downsample: int, min_cell_fill: float = 0.5,
     return SkinBlobs(mask, labels, f, cnt, np.stack([mx, my], axis=-1).reshape(n, 2),
                      np.stack([x0, y0, x1, y1], axis=-1).astype(np.int64).reshape(n, 4),
                      np.where(empty, np.inf, elong), np.where(empty, 0.0, fill),
-                     intensity.astype(np.float32, copy=False), skin_cells, image_bgr)
+                     intensity.astype(np.float32, copy=False), image_bgr)
 
 
 def shape_fits(blobs: SkinBlobs, shape: BlobShape) -> np.ndarray:
@@ -355,7 +354,7 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
         n, comp = cv2.connectedComponents((sel | far).astype(np.uint8), connectivity=4)
         touches = np.zeros(n, bool)
         touches[np.unique(comp[sel])] = True
-        sel |= far & touches[comp] & _same_colour(blobs, full(own > 0) & skin, far, (fx0, fy0))
+        sel |= _same_colour(blobs, full(own > 0) & skin, far & touches[comp], (fx0, fy0))
     if min_relative_intensity > 0 and sel.any():
         lum = blobs.intensity[fy0:fy1, fx0:fx1]
         sel &= lum >= min_relative_intensity * float(np.median(lum[sel]))
