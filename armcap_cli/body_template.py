@@ -102,9 +102,9 @@ def body_changes(frame_bgr: np.ndarray, anchor_px: np.ndarray, body_area: np.nda
                               threshold=threshold, min_crops=min_crops)
     age = template.age + 1
     crops, bounds = template.crops, template.bounds
-    if bounds is not None:
-        crop = crop / _frame_gain(crop, bounds[0], bounds[3])   # kept at the template's light
     if age >= stride or not crops:
+        if bounds is not None:
+            crop = crop / _frame_gain(crop, bounds[0], bounds[3])   # at the template's light
         # The median changes only with the crops: it is worked out here, once per crop kept.
         crops, age = (*crops, crop)[-history:], 0
         bounds = _template_bounds(crops) if len(crops) >= min_crops else None

@@ -69,7 +69,6 @@ from armcap_cli.skin_colour import (
     balance_gains,
     box_settings,
     face_skin_box,
-    frame_intensity,
     room_colours,
     skin_mask,
 )
@@ -515,8 +514,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     changed = tuple(d > seg.skin_change_threshold for d in diffs)
     blobs = tuple(find_blobs(subject_skin(skin_mask(f, sk, b.gain_bgr), b, ch),
                              downsample=seg.downsample, min_cell_fill=seg.min_cell_fill,
-                             open_cells=seg.open_cells,
-                             intensity=frame_intensity(f), image_bgr=f)
+                             open_cells=seg.open_cells, image_bgr=f)
                   for f, b, ch, sk in zip(frames_bgr, backgrounds, changed, skins, strict=True))
     kw = dict(margin_px=seg.search_margin_px, growth=seg.search_growth)
     head_win = tuple(search_window(t, frame, size, **kw) for t in state.head)

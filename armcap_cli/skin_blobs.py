@@ -11,7 +11,7 @@ import numpy as np
 
 from armcap_cli.arrays import frozen
 from armcap_cli.config import BlobShape
-from armcap_cli.skin_colour import chromaticity
+from armcap_cli.skin_colour import chromaticity, frame_intensity
 
 
 @dataclass(frozen=True)
@@ -64,8 +64,9 @@ def find_blobs(mask: np.ndarray, *, downsample: int, min_cell_fill: float = 0.5,
     """Label skin blobs on the mask shrunk by `downsample` (a cell is skin when at least
     `min_cell_fill` of its pixels are), then measure each at full resolution.
 
-    `intensity` (H, W) is R+G+B of the image (for `refine_centroid`); all ones if not given.
-    `image_bgr` (H, W, 3) is the image, whose colours `blob_pixels` compares.
+    `image_bgr` (H, W, 3) is the image, whose colours `blob_pixels` compares. `intensity`
+    (H, W) is its R+G+B (for `refine_centroid`; pass it to reuse it): from `image_bgr` if not
+    given, else all ones.
     """
     f = int(downsample)
     coarse = _coarse(mask, f, min_cell_fill)
@@ -109,7 +110,8 @@ def find_blobs(mask: np.ndarray, *, downsample: int, min_cell_fill: float = 0.5,
     y1 = np.minimum((stats[:, cv2.CC_STAT_TOP] + stats[:, cv2.CC_STAT_HEIGHT]) * f, h)
     empty = cnt == 0
     if intensity is None:
-        intensity = np.ones(mask.shape, np.float32)
+        intensity = np.ones(mask.shape, np.float32) if image_bgr is None \
+            else frame_intensity(image_bgr)
     if image_bgr is None:
         image_bgr = np.zeros((0, 0, 3), np.uint8)
     return SkinBlobs(mask, labels, f, cnt, np.stack([mx, my], axis=-1).reshape(n, 2),

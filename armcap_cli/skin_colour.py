@@ -155,9 +155,9 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
     # that takes most of the clothes out and leaves the face whole.
     worn = _in_box(*cloth, out).mean()
     if worn > _CLOTHES_NARROW_FRACTION:
+        qs = np.asarray(_FACE_CUT_PERCENTILES)
         for k, (v, lo) in enumerate(((rs, True), (rs, False), (gs, True), (gs, False))):
             trials = []   # (box, clothes share), loosest cut first
-            qs = np.asarray(_FACE_CUT_PERCENTILES)
             for edge in np.percentile(v, qs if lo else 100.0 - qs):   # one sort for all
                 edge = float(edge) - _NARROW_MARGIN if lo else float(edge) + _NARROW_MARGIN
                 if (edge <= out[k]) if lo else (edge >= out[k]):
