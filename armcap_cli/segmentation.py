@@ -578,10 +578,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     for k, idx in ((0, head_idx), (1, hand_idx)):
         if min(idx) < 0:
             continue
-        ext = [parts[c][k].extent_px for c in range(2)]
+        part = [parts[c][k] for c in range(2)]
         uv = [views[c].head_px if k == 0 else views[c].hand_px for c in range(2)]
         for c in range(2):
-            fixed = complete_cut_centre(uv[c], ext[c], uv[1 - c], ext[1 - c], size)
+            fixed = complete_cut_centre(uv[c], part[c], uv[1 - c], part[1 - c], size)
             views[c] = replace(views[c], **{("head_px", "hand_px")[k]: fixed})
     measured = list(views)   # what the blob predictors follow: the images, not a fix
     face_held = hand_blobs is not blobs and settled

@@ -364,19 +364,53 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
     return xs.astype(np.int64) + fx0, ys.astype(np.int64) + fy0
 
 
-def complete_cut_centre(uv_px: np.ndarray, extent_px: np.ndarray, other_uv_px: np.ndarray,
-                        other_extent_px: np.ndarray, image_size_px: tuple[int, int]
-                        ) -> np.ndarray:
-    """(2,) centre of a blob the image border cuts, from the same blob whole in the other view.
+# The share of a cut blob's visible length, on the border's side, that `_centre_by_profile`
+# matches: a sleeve can hide the wrist differently in each view, so the inner end is left out.
+_PROFILE_OUTER = 0.7
 
-    The centroid of what is left inside the image lies off the object's centre, towards the
-    inside; across a stereo pair that becomes a depth error of decimetres. The edge of the blob
-    away from the border is a true edge of the object (a hand's wrist at the cuff), and the
-    other view shows how far the centre lies from that edge. The offset is taken as it is: a
-    stereo pair sees the object from about the same distance with about the same focal length
-    (scaling it by the extents across the cut was worse: the cut narrows the blob too). An axis
-    cut on both sides, or where the cut blob is no shorter than the other view's, keeps the
-    centroid.
+
+def _centre_by_profile(cut_u: np.ndarray, other_u: np.ndarray, other_centre: float,
+                       hi: bool) -> float:
+    """Centre, along one axis, of a blob the border cuts on its high (`hi`) or low side, from
+    the same blob whole in the other view.
+
+    `cut_u` and `other_u` (N,) int are the two blobs' pixel coordinates on the axis. The width
+    profile (pixels per column) of the cut blob's visible part is slid along the other's, and
+    the shift whose window looks most like it (cosine similarity: the two views may see the
+    object at different widths, a palm from the front and from the side) places the other's
+    centre in this view. Only the outer `_PROFILE_OUTER` of the visible part is matched: its
+    inner end may be a sleeve's edge rather than the object's own.
+    """
+    s = 1 if hi else -1
+    u, ou = s * np.asarray(cut_u), s * np.asarray(other_u)
+    lo, olo = int(u.min()), int(ou.min())
+    p = np.bincount(u - lo).astype(np.float64)
+    q = np.bincount(ou - olo).astype(np.float64)
+    x = np.arange(int(p.size * (1.0 - _PROFILE_OUTER)), p.size)
+    shifts = np.arange(-p.size, q.size + 1)
+    at = shifts[:, None] + x[None, :]
+    windows = np.where((at >= 0) & (at < q.size), q[np.clip(at, 0, q.size - 1)], 0.0)
+    score = (windows @ p[x]) / np.maximum(np.linalg.norm(windows, axis=1), 1e-12)
+    shift = int(shifts[np.argmax(score)])
+    return float(s * (lo + s * other_centre - olo - shift))
+
+
+def complete_cut_centre(uv_px: np.ndarray, part: BlobPart, other_uv_px: np.ndarray,
+                        other_part: BlobPart, image_size_px: tuple[int, int]) -> np.ndarray:
+    """(2,) centre of a blob the image border cuts, from the same blob in the other view.
+
+    `uv_px` and `other_uv_px` are the centres measured in each view; `part` and `other_part`
+    the blobs' pixels and extents. The centroid of what is left inside the image lies off the
+    object's centre, towards the inside; across a stereo pair that becomes a depth error of
+    decimetres. An axis cut on both sides, or where the cut blob is no shorter than the other
+    view's, keeps the centroid.
+
+    Cut in this view only, the other view shows the whole object, and `_centre_by_profile`
+    finds where the visible part lies on it by the shape of its width along the cut. Taking
+    the other view's offset from the inner edge as it is (as before) puts the centre 6-14 px
+    too far out when the two views see the object differently foreshortened, or a sleeve hides
+    its wrist in one of them (easy 1604's left view sees the hand 0.7 times as long). Without
+    pixels (a blob all too dark) the offset is taken as it is.
 
     Cut on the same side in both views (a hand below the bottom of both images), neither view
     has the centre; the two centroids would then lie on different points of the hand, and the
@@ -387,17 +421,21 @@ def complete_cut_centre(uv_px: np.ndarray, extent_px: np.ndarray, other_uv_px: n
     w, h = image_size_px
     out = np.array(uv_px, np.float64)
     size = (w, h)
+    extent, other_extent = part.extent_px, other_part.extent_px
     for a in range(2):
-        lo, hi = extent_px[a] <= 0, extent_px[a + 2] >= size[a] - 1
-        other_lo, other_hi = other_extent_px[a] <= 0, other_extent_px[a + 2] >= size[a] - 1
+        lo, hi = extent[a] <= 0, extent[a + 2] >= size[a] - 1
+        other_lo, other_hi = other_extent[a] <= 0, other_extent[a + 2] >= size[a] - 1
         if lo == hi or ((other_lo or other_hi) and (other_lo, other_hi) != (lo, hi)):
             continue
-        if extent_px[a + 2] - extent_px[a] >= other_extent_px[a + 2] - other_extent_px[a]:
+        if extent[a + 2] - extent[a] >= other_extent[a + 2] - other_extent[a]:
             # As long as the whole one: the border took nothing (the blob only touches it), or
             # the blob has taken in something else (skin-coloured checks of the sleeve).
             continue
-        if hi:
-            out[a] = extent_px[a] + (other_uv_px[a] - other_extent_px[a])
+        coords = (part.xs, part.ys)[a], (other_part.xs, other_part.ys)[a]
+        if not (other_lo or other_hi) and coords[0].size and coords[1].size:
+            out[a] = _centre_by_profile(coords[0], coords[1], float(other_uv_px[a]), hi)
+        elif hi:
+            out[a] = extent[a] + (other_uv_px[a] - other_extent[a])
         else:
-            out[a] = extent_px[a + 2] - (other_extent_px[a + 2] - other_uv_px[a])
+            out[a] = extent[a + 2] - (other_extent[a + 2] - other_uv_px[a])
     return out

@@ -831,37 +831,57 @@ def test_a_hand_partly_behind_the_face_is_whole_by_its_outline(settings) -> None
     assert not segmentation._whole_hand(blobs, k, usual, piece, seg)   # cut against the room
 
 
+def _part_of(mask: np.ndarray) -> skin_blobs.BlobPart:
+    ys, xs = np.nonzero(mask)
+    return skin_blobs.BlobPart(xs.astype(np.int64), ys.astype(np.int64),
+                               np.array([xs.mean(), ys.mean()]), float(ys.size),
+                               np.array([xs.min(), ys.min(), xs.max(), ys.max()], np.float64))
+
+
+def _complete(this: np.ndarray, other: np.ndarray) -> np.ndarray:
+    p, o = _part_of(this), _part_of(other)
+    return skin_blobs.complete_cut_centre(p.uv_px, p, o.uv_px, o, (this.shape[1], this.shape[0]))
+
+
 def test_a_blob_cut_by_the_border_takes_its_centre_from_the_other_view() -> None:
-    # The other view sees a 40 px wide object whole, its centre 20 px right of its left edge;
-    # in this view it starts at u = 75 and runs out of the 100 px wide image.
-    other_uv, other_ext = np.array([50.0, 30.0]), np.array([30.0, 20.0, 69.0, 40.0])
-    cut_ext = np.array([75.0, 22.0, 99.0, 42.0])
-    cut_uv = np.array([87.0, 32.0])
-    fixed = skin_blobs.complete_cut_centre(cut_uv, cut_ext, other_uv, other_ext, (100, 60))
-    assert fixed == pytest.approx([75.0 + 20.0, 32.0])
-    # Not cut, or cut in both views: the centroid stays.
-    assert skin_blobs.complete_cut_centre(other_uv, other_ext, cut_uv, cut_ext, (100, 60)) \
-        == pytest.approx(other_uv)
-    assert skin_blobs.complete_cut_centre(cut_uv, cut_ext, cut_uv, cut_ext, (100, 60)) \
-        == pytest.approx(cut_uv)
+    # The other view sees a hand 40 px long whole (centre u = 40). In this view its centre is
+    # at u = 90 and the right border (u = 99) cuts it; this view sees it wider, and shorter
+    # (foreshortened), and a sleeve may hide its inner end. The centroid of what is left lies
+    # inside; the other's offset from the inner edge would put it 5-11 px out of the image.
+    h, w = 60, 100
+    other = _ellipse(h, w, (40, 30), (20, 8))
+    for length, sleeve in ((20, 0), (14, 0), (14, 5), (20, 5)):
+        this = _ellipse(h, w, (90, 32), (length, 11))
+        this[:, : 90 - length + sleeve] = False
+        fixed = _complete(this, other)
+        assert abs(fixed[0] - 90.0) <= 3.0, (length, sleeve, fixed)
+        assert fixed[1] == pytest.approx(_part_of(this).uv_px[1])
+        # Its mirror image, cut by the left border, the same.
+        mirrored = _complete(this[:, ::-1], other[:, ::-1])
+        assert mirrored == pytest.approx([w - 1 - fixed[0], fixed[1]])
+    # The same with the roles turned: the whole one keeps its centroid; so does a blob cut in
+    # both views on the same axis where it is no shorter than the other (it only touches).
+    this = _ellipse(h, w, (90, 32), (20, 11))
+    assert _complete(other, this) == pytest.approx(_part_of(other).uv_px)
+    assert _complete(this, this) == pytest.approx(_part_of(this).uv_px)
     # Cut on the same side in both views (a hand below the bottom of both images): the view
     # that sees less of it takes the other's offset from the inner edge, so both name the same
     # point of the hand; the one that sees more keeps its centroid.
-    more_uv, more_ext = np.array([30.0, 50.0]), np.array([20.0, 35.0, 40.0, 59.0])
-    less_uv, less_ext = np.array([60.0, 54.0]), np.array([50.0, 48.0, 70.0, 59.0])
-    assert skin_blobs.complete_cut_centre(less_uv, less_ext, more_uv, more_ext, (100, 60)) \
-        == pytest.approx([60.0, 48.0 + 15.0])
-    assert skin_blobs.complete_cut_centre(more_uv, more_ext, less_uv, less_ext, (100, 60)) \
-        == pytest.approx(more_uv)
+    more, less = np.zeros((h, w), bool), np.zeros((h, w), bool)
+    more[35:, 20:41] = True
+    less[48:, 50:71] = True
+    assert _complete(less, more) == pytest.approx([60.0, 48.0 + (47.0 - 35.0)])
+    assert _complete(more, less) == pytest.approx(_part_of(more).uv_px)
     # Cut on opposite sides (the top in one view, the bottom in the other): both stay.
-    top_ext = np.array([50.0, 0.0, 70.0, 10.0])
-    assert skin_blobs.complete_cut_centre(np.array([60.0, 5.0]), top_ext, more_uv, more_ext,
-                                            (100, 60)) == pytest.approx([60.0, 5.0])
-    # Touching the border but as long as the whole one (here it took in something else, 30 px
-    # more above): nothing was cut, the centroid stays.
-    long_ext = np.array([50.0, 0.0, 99.0, 40.0])
-    assert skin_blobs.complete_cut_centre(cut_uv, long_ext, other_uv, other_ext, (100, 60)) \
-        == pytest.approx(cut_uv)
+    top = np.zeros((h, w), bool)
+    top[:11, 50:71] = True
+    assert _complete(top, more) == pytest.approx(_part_of(top).uv_px)
+    # Touching the border but as long as the whole one (here it took in something else
+    # above): nothing was cut, the centroid stays.
+    long = np.zeros((h, w), bool)
+    long[:41, 50:71] = True
+    assert _complete(long, _ellipse(h, w, (40, 30), (10, 20))) \
+        == pytest.approx(_part_of(long).uv_px)
 
 
 def test_silhouette_values_roi_and_body_area(settings, rig) -> None:
