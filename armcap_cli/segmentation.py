@@ -559,9 +559,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     views, head_px, hand_px = [], [], []
     rel = seg.skin.min_relative_intensity
     # Each chosen blob's pixels, gathered once: (head, hand) per view, None where not chosen.
-    parts = [tuple(measure_part(b[c], idx[c], min_relative_intensity=rel)
+    parts = [tuple(measure_part(b[c], idx[c], min_relative_intensity=rel, follow=follow)
                    if idx[c] >= 0 else None
-                   for b, idx in ((blobs, head_idx), (hand_blobs, hand_idx))) for c in range(2)]
+                   for b, idx, follow in ((blobs, head_idx, True), (hand_blobs, hand_idx, False)))
+             for c in range(2)]
     for c in range(2):
         head_part, hand_part = parts[c]
         h_uv, h_area = (head_part.uv_px, head_part.area_px) if head_part else \

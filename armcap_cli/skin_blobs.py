@@ -137,11 +137,13 @@ class BlobPart:
     extent_px: np.ndarray   # (4,) float64 u0, v0, u1, v1 (inclusive)
 
 
-def measure_part(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
-                 ) -> BlobPart:
+def measure_part(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0,
+                 follow: bool = False) -> BlobPart:
     """The pixels of blob `index` in its window, gathered once, with their centre of mass, area
-    and extent; without any (all too dark), the coarse blob's centroid, area and box."""
-    xs, ys = blob_pixels(blobs, index, min_relative_intensity=min_relative_intensity)
+    and extent; without any (all too dark), the coarse blob's centroid, area and box. `follow`:
+    see `blob_pixels`."""
+    xs, ys = blob_pixels(blobs, index, min_relative_intensity=min_relative_intensity,
+                         follow=follow)
     if ys.size == 0:
         x0, y0, x1, y1 = blobs.bboxes_px[index]
         return BlobPart(xs, ys, blobs.centroids_px[index].copy(), float(blobs.areas_px[index]),
@@ -306,8 +308,8 @@ def _same_colour(blobs: SkinBlobs, own: np.ndarray, far: np.ndarray,
     return keep[pieces]
 
 
-def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0
-                ) -> tuple[np.ndarray, np.ndarray]:
+def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0,
+                follow: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Full-resolution skin pixels (xs, ys) (N,) int64 of blob `index` in its window.
 
     The window takes the skin pixels of the blob's cells and of the empty cells around them
@@ -321,15 +323,17 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
     fist in the coarse blob: the forearm below, two cells wide, does not survive the opening,
     or fills none of its cells by half when edge-on. Its skin is followed (4-connected) for
     `_REACH_CELLS` more cells, where it is thicker than half a cell (see below) and of the
-    blob's colour (`_same_colour`: a sleeve's skin-coloured stripe is not). A blob inside
-    the image is not: what joins it there is as often a shirt's skin-coloured stripe, as thick
-    as a forearm, that the opening cut off.
+    blob's colour (`_same_colour`: a sleeve's skin-coloured stripe is not). A hand inside the
+    image is not: what joins it there is as often a shirt's skin-coloured stripe, as thick as a
+    forearm, that the opening cut off. A face is (`follow`): what joins it beyond its cells is
+    its own, a corner or a chin the opening took (easy 1101's head sat 0.5 px off in one view,
+    19 mm in depth, without them).
     """
     f = blobs.downsample
     h, w = blobs.mask.shape
     hc, wc = blobs.labels.shape
     x0, y0, x1, y1 = (int(v) for v in blobs.bboxes_px[index])
-    cut = x0 <= 0 or y0 <= 0 or x1 >= w or y1 >= h
+    cut = follow or x0 <= 0 or y0 <= 0 or x1 >= w or y1 >= h
     pad = 1 + _REACH_CELLS if cut else 1
     cx0, cy0 = max(x0 // f - pad, 0), max(y0 // f - pad, 0)
     cx1, cy1 = min(-(-x1 // f) + pad, wc), min(-(-y1 // f) + pad, hc)

@@ -330,6 +330,46 @@ def test_a_head_seen_in_one_view_stays_the_head_before_the_views_ever_agree(sett
         assert np.linalg.norm(res.hand_mm - hand) < 30.0
 
 
+def test_the_face_is_followed_beyond_its_cells_and_the_hand_is_not(settings, rig) -> None:
+    # A face and a hand, each with a 6 px strip of its skin 22 px long below it: too thin for
+    # the coarse grid (the opening drops it), so past the blob's ring of empty cells only
+    # following the blob's skin brings it in. A face's pixels beyond its cells are its own (a
+    # corner or a chin the opening took: easy 1101's head was 19 mm off without them); what
+    # joins a hand there is as often a shirt's skin-coloured stripe.
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [250.0, 150.0, -100.0]
+    seg = settings.segment
+    bg = _image(480, 640)
+    backgrounds = segmentation.prepare_backgrounds((bg, bg), seg)
+    frames, shapes = [], []
+    for cam in segmentation.CAMERAS:
+        camera = rig.camera(cam)
+        img = _image(480, 640)
+        torso = foreground.body_part_mask(head, settings.subject, camera, (640, 480), "torso")
+        img[torso] = (120, 80, 50)
+        shape = []
+        for X in (head, hand):
+            u, v = (int(round(t)) for t in camera.project(X[None])[0])
+            mask = np.zeros((480, 640), np.uint8)
+            cv2.circle(mask, (u, v), 18, 1, -1)
+            mask[v + 10:v + 40, u - 3:u + 3] = 1
+            img[mask > 0] = SKIN_BGR
+            shape.append(mask > 0)
+        frames.append(img)
+        shapes.append(shape)
+    res, _ = segmentation.segment_frame(0, tuple(frames), backgrounds, rig,
+                                        segmentation.SegmentState(), settings=seg,
+                                        subject=settings.subject)
+    for c in range(2):
+        face, hand_shape = shapes[c]
+        ys, xs = np.nonzero(face)
+        assert res.views[c].head_area_px == face.sum()
+        assert res.views[c].head_px == pytest.approx([xs.mean(), ys.mean()])
+        assert res.views[c].hand_area_px < hand_shape.sum() - 6 * 5
+
+
 def _learnt_face(rig, settings, head, rng):
     """Per camera an image of a shaded face with eyes at `head` on the grey room, its head
     point's pixel and the face's mask, and the body templates that have learnt it."""
@@ -646,6 +686,10 @@ def test_a_hand_the_border_cuts_is_measured_by_its_pixels_beyond_its_cells() -> 
     part2 = skin_blobs.measure_part(b2, int(np.argmax(b2.areas_px)))
     assert part2.extent_px[3] == 16 + 23     # the ring of empty cells below the fist, no more
     assert part2.area_px == 24 * 16 + 8 * 6 + 2 * 8
+    # Unless asked to (a face's): then as the cut one.
+    part3 = skin_blobs.measure_part(b2, int(np.argmax(b2.areas_px)), follow=True)
+    assert part3.extent_px[3] == 16 + 39
+    assert part3.area_px == part.area_px
 
 
 def test_a_band_of_skin_coloured_hair_on_top_of_the_face_leaves_its_centre() -> None:
