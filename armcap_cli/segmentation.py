@@ -70,6 +70,7 @@ from armcap_cli.skin_colour import (
     box_settings,
     face_skin_box,
     room_colours,
+    room_skin_mask,
     skin_mask,
 )
 
@@ -349,7 +350,7 @@ def prepare_background(background_bgr: np.ndarray, skin: SkinSettings,
     """A `Background` for `segment_frame`: the image, its channel gains and its own skin mask
     (in the same balanced colours as the frames will be)."""
     gain = np.ones(3) if gain_bgr is None else np.asarray(gain_bgr, np.float64)
-    return Background(background_bgr, skin_mask(background_bgr, skin, gain), gain,
+    return Background(background_bgr, room_skin_mask(background_bgr, skin, gain), gain,
                       room_colours(background_bgr, gain, skin.min_intensity))
 
 
@@ -508,7 +509,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                for f, b, d in zip(frames_bgr, backgrounds, diffs, strict=True))
     skins = tuple(box_settings(seg.skin, box) for box in state.skin_boxes)
     # With a learnt box the room's own skin-coloured patches are those of that box.
-    backgrounds = tuple(b if box is None else replace(b, skin=skin_mask(b.bgr, sk, b.gain_bgr))
+    backgrounds = tuple(b if box is None else replace(b, skin=room_skin_mask(b.bgr, sk,
+                                                                             b.gain_bgr))
                         for b, box, sk in zip(backgrounds, state.skin_boxes, skins, strict=True))
     # Changed from the empty room at the camera's noise level (see `subject_skin`).
     changed = tuple(d > seg.skin_change_threshold for d in diffs)

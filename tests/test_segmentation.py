@@ -822,6 +822,35 @@ def test_a_hand_before_a_panel_of_its_colour_is_kept_by_its_shading(settings) ->
     assert not kept[:, 45:].any() and not kept[:8, 30:].any()
 
 
+def test_a_wall_just_outside_the_skin_box_leaves_no_specks_of_skin(settings) -> None:
+    # A pink wall at r = 0.396, just below the box's 0.40: the camera's noise puts a speck of
+    # it in the box in every frame, unchanged from the empty room at the noise level. Those
+    # specks joined the face's ragged edge (easy 1607's head sat 2 px off in one view). The
+    # room's skin-coloured patches take in what lies within 0.01 of the box; a hand before the
+    # wall has changed and stays skin.
+    rng = np.random.default_rng(5)
+    wall = np.array([137.0, 135.0, 178.0])
+
+    def shot() -> np.ndarray:
+        return np.clip(wall + rng.normal(0.0, 2.0, (80, 120, 3)), 0, 255).astype(np.uint8)
+
+    bg, frame = shot(), shot()
+    frame[20:60, 40:80] = SKIN_BGR
+    skin_settings = settings.segment.skin
+    skin = skin_colour.skin_mask(frame, skin_settings)
+    on_wall = np.ones((80, 120), bool)
+    on_wall[18:62, 38:82] = False
+    assert skin[on_wall].mean() > 0.05          # the noise alone makes the wall "skin"
+    changed = foreground.background_difference(frame, bg) > settings.segment.skin_change_threshold
+    background = segmentation.prepare_background(bg, skin_settings)
+    kept = segmentation.subject_skin(skin, background, changed)
+    assert kept[20:60, 40:80].all()
+    assert kept[on_wall].mean() < 0.01
+    # The room's skin as the box alone gives it keeps the specks.
+    strict = replace(background, skin=skin_colour.skin_mask(bg, skin_settings))
+    assert segmentation.subject_skin(skin, strict, changed)[on_wall].mean() > 0.1
+
+
 def _ellipse(h: int, w: int, centre, axes, angle_deg: float = 0.0) -> np.ndarray:
     import cv2
 
