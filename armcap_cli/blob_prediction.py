@@ -20,13 +20,14 @@ class Track2D:
 
     def predict(self, frame: int) -> np.ndarray | None:
         """Predicted (u, v) at `frame`: second order through the last three observations
-        (constant acceleration), lower order with fewer; None when there is nothing to go by."""
+        (constant acceleration), lower order with fewer; the last observation after a miss;
+        None when there is nothing to go by."""
         if not self.frames:
             return None
         t = np.array(self.frames, dtype=np.float64)
         p = np.array(self.uv_px, dtype=np.float64)
-        if frame - t[-1] > 2:
-            return p[-1]  # after a gap, extrapolating a stale velocity overshoots
+        if frame - t[-1] > 1:
+            return p[-1]  # after a miss, extrapolating a stale velocity overshoots
         # Lagrange polynomial through the observations, evaluated at `frame`.
         out = np.zeros(2)
         for i in range(len(t)):

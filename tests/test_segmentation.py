@@ -776,6 +776,9 @@ def test_predictor_is_exact_on_constant_acceleration_and_widens_after_misses() -
     for k in range(3):
         t = t.observed(k, np.array([10.0 + 2.0 * k + 0.5 * k * k, 50.0 - 3.0 * k]))
     assert np.allclose(t.predict(3), [10 + 6 + 4.5, 41.0])
+    # After a miss the last centre, not the curve: one wrong observation (a hand's fragment)
+    # bent it off the image, and the hand was lost for four frames (hard 1013, frames 89-93).
+    assert np.allclose(t.predict(4), [10.0 + 4.0 + 2.0, 44.0])
     kw = dict(margin_px=10.0, growth=2.0)
     centre, half = blob_prediction.search_window(t, 3, (640, 480), **kw)
     assert half == 10.0 and np.allclose(centre, [20.5, 41.0])
