@@ -333,8 +333,8 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
     h, w = blobs.mask.shape
     hc, wc = blobs.labels.shape
     x0, y0, x1, y1 = (int(v) for v in blobs.bboxes_px[index])
-    cut = follow or x0 <= 0 or y0 <= 0 or x1 >= w or y1 >= h
-    pad = 1 + _REACH_CELLS if cut else 1
+    followed = follow or x0 <= 0 or y0 <= 0 or x1 >= w or y1 >= h
+    pad = 1 + _REACH_CELLS if followed else 1
     cx0, cy0 = max(x0 // f - pad, 0), max(y0 // f - pad, 0)
     cx1, cy1 = min(-(-x1 // f) + pad, wc), min(-(-y1 // f) + pad, hc)
     lab = blobs.labels[cy0:cy1, cx0:cx1]
@@ -349,7 +349,7 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
 
     skin = blobs.mask[fy0:fy1, fx0:fx1]
     sel = full(ring) & skin
-    if cut and sel.any():
+    if followed and sel.any():
         reach = cv2.dilate(own, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8)).astype(bool) \
             & (lab == 0) & ~ring
         # Only skin thicker than half a cell, which a cell would keep had it fallen within one:
@@ -410,11 +410,11 @@ def complete_cut_centre(uv_px: np.ndarray, part: BlobPart, other_uv_px: np.ndarr
     view's, keeps the centroid.
 
     Cut in this view only, the other view shows the whole object, and `_centre_by_profile`
-    finds where the visible part lies on it by the shape of its width along the cut. Taking
-    the other view's offset from the inner edge as it is (as before) puts the centre 6-14 px
-    too far out when the two views see the object differently foreshortened, or a sleeve hides
-    its wrist in one of them (easy 1604's left view sees the hand 0.7 times as long). Without
-    pixels (a blob all too dark) the offset is taken as it is.
+    finds where the visible part lies on it by the shape of its width along the cut. The other
+    view's offset from the inner edge, taken as it is, puts the centre 6-14 px too far out when
+    the two views see the object differently foreshortened, or a sleeve hides its wrist in one
+    of them (easy 1604's left view sees the hand 0.7 times as long); it is what a blob without
+    pixels (all too dark) takes.
 
     Cut on the same side in both views (a hand below the bottom of both images), neither view
     has the centre; the two centroids would then lie on different points of the hand, and the

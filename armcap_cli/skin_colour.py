@@ -67,22 +67,6 @@ def skin_mask(frame_bgr: np.ndarray, skin: SkinSettings, gain_bgr: np.ndarray | 
             & (c >= skin.min_intensity))
 
 
-# The room's own skin-coloured patches (`room_skin_mask`) take in what lies this close to the
-# skin box in chromaticity: a wall just outside the box has a speck of it in the box in every
-# frame, by the camera's noise alone (easy 1607's pink wall: 1 % of the image, 0 with 0.01).
-_ROOM_SKIN_MARGIN = 0.01
-
-
-def room_skin_mask(background_bgr: np.ndarray, skin: SkinSettings,
-                   gain_bgr: np.ndarray | None = None) -> np.ndarray:
-    """(H, W) bool: where the empty room is skin-coloured, or within `_ROOM_SKIN_MARGIN` of it
-    in chromaticity (`skin_mask` with the box widened by that on every side)."""
-    m = _ROOM_SKIN_MARGIN
-    wide = replace(skin, r_min=skin.r_min - m, r_max=skin.r_max + m, g_min=skin.g_min - m,
-                   g_max=skin.g_max + m)
-    return skin_mask(background_bgr, wide, gain_bgr)
-
-
 # An edge of the skin box moves out only where it cuts off more than this share of the face,
 # and only where it takes in less than this share of the subject's clothes.
 _FACE_CUT_FRACTION = 0.1
@@ -105,6 +89,21 @@ def box_settings(skin: SkinSettings, box: np.ndarray | None) -> SkinSettings:
         return skin
     r0, r1, g0, g1 = (float(v) for v in box)
     return replace(skin, r_min=r0, r_max=r1, g_min=g0, g_max=g1)
+
+
+# The room's own skin-coloured patches (`room_skin_mask`) take in what lies this close to the
+# skin box in chromaticity: a wall just outside the box has a speck of it in the box in every
+# frame, by the camera's noise alone (easy 1607's pink wall: 1 % of the image, 0 with 0.01).
+_ROOM_SKIN_MARGIN = 0.01
+
+
+def room_skin_mask(background_bgr: np.ndarray, skin: SkinSettings,
+                   gain_bgr: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) bool: where the empty room is skin-coloured, or within `_ROOM_SKIN_MARGIN` of it
+    in chromaticity (`skin_mask` with the box widened by that on every side)."""
+    m = _ROOM_SKIN_MARGIN
+    wide = (skin.r_min - m, skin.r_max + m, skin.g_min - m, skin.g_max + m)
+    return skin_mask(background_bgr, box_settings(skin, np.array(wide)), gain_bgr)
 
 
 def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarray,
