@@ -923,7 +923,8 @@ def test_a_blob_cut_by_the_border_takes_its_centre_from_the_other_view() -> None
     # The other view sees a hand 40 px long whole (centre u = 40). In this view its centre is
     # at u = 90 and the right border (u = 99) cuts it; this view sees it wider, and shorter
     # (foreshortened), and a sleeve may hide its inner end. The centroid of what is left lies
-    # inside; the other's offset from the inner edge would put it 5-11 px out of the image.
+    # inside; the other's offset from the inner edge is right only when both views see it
+    # alike (the first case) and puts it 5-11 px too far out otherwise.
     h, w = 60, 100
     other = _ellipse(h, w, (40, 30), (20, 8))
     for length, sleeve in ((20, 0), (14, 0), (14, 5), (20, 5)):
