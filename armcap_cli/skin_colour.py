@@ -91,6 +91,11 @@ def box_settings(skin: SkinSettings, box: np.ndarray | None) -> SkinSettings:
     return replace(skin, r_min=r0, r_max=r1, g_min=g0, g_max=g1)
 
 
+def _widened_box(skin: SkinSettings, by: float) -> np.ndarray:
+    """(4,) r_min, r_max, g_min, g_max of the skin box grown by `by` on every side."""
+    return np.array([skin.r_min - by, skin.r_max + by, skin.g_min - by, skin.g_max + by])
+
+
 # The room's own skin-coloured patches (`room_skin_mask`) take in what lies this close to the
 # skin box in chromaticity: a wall just outside the box has a speck of it in the box in every
 # frame, by the camera's noise alone (easy 1607's pink wall: 1 % of the image, 0 with 0.01).
@@ -101,9 +106,8 @@ def room_skin_mask(background_bgr: np.ndarray, skin: SkinSettings,
                    gain_bgr: np.ndarray | None = None) -> np.ndarray:
     """(H, W) bool: where the empty room is skin-coloured, or within `_ROOM_SKIN_MARGIN` of it
     in chromaticity (`skin_mask` with the box widened by that on every side)."""
-    m = _ROOM_SKIN_MARGIN
-    wide = (skin.r_min - m, skin.r_max + m, skin.g_min - m, skin.g_max + m)
-    return skin_mask(background_bgr, box_settings(skin, np.array(wide)), gain_bgr)
+    return skin_mask(background_bgr, box_settings(skin, _widened_box(skin, _ROOM_SKIN_MARGIN)),
+                     gain_bgr)
 
 
 def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarray,
@@ -139,8 +143,7 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
         return None
     patch = frame_bgr[y0:y1, x0:x1].astype(np.float32) * np.asarray(gain_bgr, np.float32)
     r, g, c = chromaticity(patch)
-    w = skin.adapt_max_widening
-    lim = np.array([skin.r_min - w, skin.r_max + w, skin.g_min - w, skin.g_max + w])
+    lim = _widened_box(skin, skin.adapt_max_widening)
     sel = ((r >= lim[0]) & (r <= lim[1]) & (g >= lim[2]) & (g <= lim[3])
            & (c >= skin.min_intensity) & changed[y0:y1, x0:x1])
     if sel.sum() < 50:
