@@ -619,7 +619,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             X = point_on_ray_near(rig.camera(CAMERAS[good]), views[good].head_px,
                                   state.agreed_head_mm)
             views = _head_projected(views, X, rig, (off,))
-        elif not agreed and settled and faces_off_usual(areas, state.head_areas, tolerance=tol):
+        elif not agreed and recent and faces_off_usual(areas, state.head_areas, tolerance=tol):
             # Both faces, or one with nothing to borrow from, off their usual areas: merged
             # with the hand or hidden by the arm. Neither centre is the face's: hold the head.
             views = _head_projected(views, np.asarray(state.agreed_head_mm, float), rig, (0, 1))

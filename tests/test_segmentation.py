@@ -278,9 +278,10 @@ def test_a_hand_raised_above_a_hidden_face_is_not_taken_for_the_head(settings, r
     assert segmentation._choose_head(blobs, windows, rig, fg, seg, subject, prior)[:2] == (-1, -1)
 
 
-def _person_frames(rig, settings, head_mm, hand_mm, *, faces=(True, True)):
+def _person_frames(rig, settings, head_mm, hand_mm, *, faces=(True, True), face_mm=None):
     """Per camera a frame of a grey room with a shirt where the body model puts the torso, a
-    skin disc where the face is (where `faces` says it is seen) and one where the hand is."""
+    skin disc where the face is (where `faces` says it is seen) and one where the hand is:
+    18 px across each, or the face `face_mm` across as each camera sees it at its depth."""
     import cv2
 
     frames = []
@@ -290,10 +291,13 @@ def _person_frames(rig, settings, head_mm, hand_mm, *, faces=(True, True)):
         torso = foreground.body_part_mask(head_mm, settings.subject, camera, (640, 480),
                                             "torso")
         img[torso] = (120, 80, 50)
-        for X, seen in ((head_mm, faces[c]), (hand_mm, True)):
+        face_px = (18, 18) if face_mm is None else tuple(
+            int(round(face_mm * f / camera.depth_mm(np.asarray(head_mm, float))))
+            for f in (camera.K[0, 0], camera.K[1, 1]))
+        for X, seen, axes in ((head_mm, faces[c], face_px), (hand_mm, True, (18, 18))):
             u, v = camera.project(np.asarray(X, float)[None])[0]
             colour = SKIN_BGR if seen else (120, 80, 50)   # hidden: the sleeve is over it
-            cv2.circle(img, (int(round(u)), int(round(v))), 18, colour, -1)
+            cv2.ellipse(img, (int(round(u)), int(round(v))), axes, 0, 0, 360, colour, -1)
         frames.append(img)
     return tuple(frames)
 
@@ -328,6 +332,37 @@ def test_a_head_seen_in_one_view_stays_the_head_before_the_views_ever_agree(sett
                                         rig, refine=False)
         assert np.linalg.norm(tri.points_mm[0] - res.head_mm) < 1.0
         assert np.linalg.norm(res.hand_mm - hand) < 30.0
+
+
+def test_the_head_is_held_where_both_faces_are_partly_hidden_soon_after_the_start(
+        settings, rig) -> None:
+    # Hard 1615: the views agree on the face in frames 0-6 only (too few for a settled prior);
+    # then the arm slides over the face's side in both views, by more in the left. Both faces
+    # are off their usual areas, so neither view can lend its ray; each blob's centre moves
+    # away from the arm by a different amount, and the pair's depth with them (the head drifted
+    # 150 mm in 20 frames). The head is held at the last agreed head.
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [250.0, 250.0, -150.0]
+    bg = _image(480, 640)
+    seg = replace(settings.segment, downsample=4)
+    backgrounds = segmentation.prepare_backgrounds((bg, bg), seg)
+    state = segmentation.SegmentState()
+    for k in range(10):
+        frames = _person_frames(rig, settings, head, hand, face_mm=40.0)
+        if k >= 7:
+            for c, cover in enumerate((0.6, 0.4)):   # the sleeve over the face's right side
+                camera = rig.camera(segmentation.CAMERAS[c])
+                u, v = camera.project(head[None])[0]
+                x = int(round(u + (1.0 - cover) * 40.0 * camera.K[0, 0] / camera.depth_mm(head)))
+                cv2.rectangle(frames[c], (x, int(v) - 20), (x + 40, int(v) + 20),
+                              (120, 80, 50), -1)
+        res, state = segmentation.segment_frame(k, frames, backgrounds, rig, state,
+                                                settings=seg, subject=settings.subject)
+        assert res.views[0].head_blob >= 0 and res.views[1].head_blob >= 0
+        assert np.linalg.norm(res.head_mm - head) < 10.0, k
+    assert state.agreed_frame == 6 and [len(h) for h in state.head_areas] == [7, 7]
 
 
 def test_the_face_is_followed_beyond_its_cells_and_the_hand_is_not(settings, rig) -> None:
