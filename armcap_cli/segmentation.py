@@ -119,6 +119,9 @@ class SegmentState:
     earlier_head_areas: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
     agreed_head_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     agreed_frame: int = -1
+    # (frame, head point) of the last `_AGREED_HEADS` agreed frames; `agreed_head_mm` is the
+    # median of those within `_AGREED_HEADS_SPAN` frames of the last.
+    agreed_heads: tuple[tuple[int, np.ndarray], ...] = ()
     disagreed: int = 0   # frames in a row with a face in both views that did not agree
     headless: int = 0    # frames in a row without a head pair (see `_BOX_RESET_MISSES`)
     # Per camera the hand's area (px) in the last frames it was a blob of its own.
@@ -131,12 +134,19 @@ class SegmentState:
 # may be to stand in for a view.
 _AREA_HISTORY = 15
 _AGREED_MAX_AGE = 30
+# A head moves about a millimetre a frame, and its depth is measured to some 15 mm (a face's
+# centre to half a pixel): the last agreed head is the median of the last few agreed points, so
+# that one face partly hidden yet agreeing (a hand over its edge takes little of its area but
+# moves its centre a pixel or two) does not become the head held for the frames after.
+_AGREED_HEADS = 5
+_AGREED_HEADS_SPAN = 15
 
 
 def remember_face(state: SegmentState, agreed: bool | None, areas_px: tuple[float, float],
                   head_mm: np.ndarray, frame: int, *, tolerance: float) -> SegmentState:
     """`state` with the face memory updated after a frame: an agreed face (`agreed` True) adds
-    its areas to each view's history and becomes the last agreed head; a face in both views
+    its areas to each view's history and its head point to the last agreed heads (whose
+    median is `agreed_head_mm`, see `_AGREED_HEADS`); a face in both views
     that did not agree (False) counts one more frame of disagreement (None: no face in both,
     the count starts again). After more than `_AGREED_MAX_AGE` disagreeing frames in a row the
     histories are learnt again: longer than the last agreed head may stand in for the face,
@@ -153,9 +163,11 @@ def remember_face(state: SegmentState, agreed: bool | None, areas_px: tuple[floa
             old = state.earlier_head_areas
         areas = tuple((*h, float(a))[-_AREA_HISTORY:]
                       for h, a in zip(old, areas_px, strict=True))
+        heads = (*state.agreed_heads, (frame, np.asarray(head_mm, float)))[-_AGREED_HEADS:]
+        near = [X for f, X in heads if frame - f <= _AGREED_HEADS_SPAN]
         return replace(state, head_areas=(areas[0], areas[1]),
-                       agreed_head_mm=np.asarray(head_mm, float), agreed_frame=frame,
-                       disagreed=0)
+                       agreed_head_mm=np.median(near, axis=0), agreed_frame=frame,
+                       agreed_heads=heads, disagreed=0)
     disagreed = 0 if agreed is None else state.disagreed + 1
     if disagreed > _AGREED_MAX_AGE:
         earlier = state.head_areas if any(state.head_areas) else state.earlier_head_areas

@@ -618,6 +618,30 @@ def test_a_face_half_hidden_soon_after_the_start_is_noticed_in_its_view() -> Non
     assert face_memory.one_view_face((3897.0, 3041.0), short, tolerance=0.2) is None
 
 
+def test_the_last_agreed_head_is_the_median_of_the_last_few() -> None:
+    # Hard 1615 frame 56: a hand over the face's edge takes 8 % of its area in one view, the
+    # faces still agree, but the centre moved 3 px and the head 70 mm in depth; held for the 16
+    # frames after, it stayed 90 mm off. One such point among the last five does not move the
+    # head held; a head that has moved for three of them has moved. Points older than 15
+    # frames before the last are left out.
+    state = segmentation.SegmentState()
+    head = np.array([10.0, -150.0, 1700.0])
+    tol = dict(tolerance=0.2)
+    for k in range(5):
+        state = segmentation.remember_face(state, True, (3600.0, 3500.0), head + [0, 0, k], k,
+                                           **tol)
+    assert np.allclose(state.agreed_head_mm, head + [0, 0, 2])
+    state = segmentation.remember_face(state, True, (3600.0, 3500.0), head + [0, 0, 90], 5,
+                                       **tol)
+    assert state.agreed_frame == 5 and np.allclose(state.agreed_head_mm, head + [0, 0, 3])
+    for k in (6, 7):
+        state = segmentation.remember_face(state, True, (3600.0, 3500.0), head + [0, 0, 90],
+                                           k, **tol)
+    assert np.allclose(state.agreed_head_mm, head + [0, 0, 90])
+    state = segmentation.remember_face(state, True, (3600.0, 3500.0), head, 30, **tol)
+    assert np.allclose(state.agreed_head_mm, head)   # the others are 23 frames older
+
+
 def test_the_face_memory_outlasts_an_arm_over_the_face_for_as_long_as_the_head_is_held() -> None:
     # Agreed faces fill the area histories and set the last agreed head. An arm over the face
     # for 30 frames (faces seen, not agreeing) keeps them: the head is held at that point all
