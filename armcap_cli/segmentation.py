@@ -620,8 +620,9 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         tol = seg.head_area_tolerance
         usual = all(dev is None or dev <= np.log1p(tol / 2)
                     for dev in map(off_usual, areas, state.head_areas))
-        agreed = bool(usual and np.all(np.isfinite(ref))
-                      and faces_agree(*areas, ref, rig, tolerance=tol / 2))
+        matched = bool(np.all(np.isfinite(ref)) and faces_agree(*areas, ref, rig,
+                                                                  tolerance=tol / 2))
+        agreed = usual and matched
         off = None if agreed or not recent else \
             one_view_face(areas, state.head_areas, tolerance=tol)
         if off is not None:
@@ -631,9 +632,12 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             X = point_on_ray_near(rig.camera(CAMERAS[good]), views[good].head_px,
                                   state.agreed_head_mm)
             views = _head_projected(views, X, rig, (off,))
-        elif not agreed and recent and faces_off_usual(areas, state.head_areas, tolerance=tol):
+        elif not agreed and (settled or recent and not matched) \
+                and faces_off_usual(areas, state.head_areas, tolerance=tol):
             # Both faces, or one with nothing to borrow from, off their usual areas: merged
             # with the hand or hidden by the arm. Neither centre is the face's: hold the head.
+            # Before the prior is settled the usual areas may be a merged face and hand's (the
+            # views agree on that too); two faces off them that match each other are whole.
             views = _head_projected(views, np.asarray(state.agreed_head_mm, float), rig, (0, 1))
     for v in views:
         head_px.append(v.head_px)

@@ -337,10 +337,11 @@ def test_a_head_seen_in_one_view_stays_the_head_before_the_views_ever_agree(sett
 def test_the_head_is_held_where_both_faces_are_partly_hidden_soon_after_the_start(
         settings, rig) -> None:
     # Hard 1615: the views agree on the face in frames 0-6 only (too few for a settled prior);
-    # then the arm slides over the face's side in both views, by more in the left. Both faces
-    # are off their usual areas, so neither view can lend its ray; each blob's centre moves
-    # away from the arm by a different amount, and the pair's depth with them (the head drifted
-    # 150 mm in 20 frames). The head is held at the last agreed head.
+    # then the arm slides over the face's side in both views, by more in the right (to 0.84
+    # and 0.65 of the usual areas). Both faces are off their usual areas, so neither view can
+    # lend its ray, and they do not match each other; each blob's centre moves away from the
+    # arm by a different amount, and the pair's depth with them (the head drifted 150 mm in 20
+    # frames; 37 mm here). The head is held at the last agreed head.
     import cv2
 
     head = np.array([0.0, -150.0, 1800.0])
@@ -352,7 +353,7 @@ def test_the_head_is_held_where_both_faces_are_partly_hidden_soon_after_the_star
     for k in range(10):
         frames = _person_frames(rig, settings, head, hand, face_mm=40.0)
         if k >= 7:
-            for c, cover in enumerate((0.6, 0.4)):   # the sleeve over the face's right side
+            for c, cover in enumerate((0.4, 0.75)):   # the sleeve over the face's right side
                 camera = rig.camera(segmentation.CAMERAS[c])
                 u, v = camera.project(head[None])[0]
                 x = int(round(u + (1.0 - cover) * 40.0 * camera.K[0, 0] / camera.depth_mm(head)))
@@ -363,6 +364,37 @@ def test_the_head_is_held_where_both_faces_are_partly_hidden_soon_after_the_star
         assert res.views[0].head_blob >= 0 and res.views[1].head_blob >= 0
         assert np.linalg.norm(res.head_mm - head) < 10.0, k
     assert state.agreed_frame == 6 and [len(h) for h in state.head_areas] == [7, 7]
+
+
+def test_whole_faces_off_the_usual_areas_of_a_merged_face_are_not_held(settings, rig) -> None:
+    # Hard 1618: the hand lies on the face in both views in the first agreed frames, so the
+    # usual areas and the agreed head are the merged blob's; then the hand leaves. Both whole
+    # faces are far off those areas, but they match each other: they are whole, and the head
+    # is theirs (held at the merged head, it was 90 mm off for 26 frames).
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [250.0, 250.0, -150.0]
+    on_face = head + [45.0, 40.0, -40.0]
+    bg = _image(480, 640)
+    seg = replace(settings.segment, downsample=4)
+    backgrounds = segmentation.prepare_backgrounds((bg, bg), seg)
+    state = segmentation.SegmentState()
+    for k in range(10):
+        frames = _person_frames(rig, settings, head, hand, face_mm=40.0)
+        if k < 6:
+            for c, cam in enumerate(segmentation.CAMERAS):
+                camera = rig.camera(cam)
+                u, v = camera.project(on_face[None])[0]
+                axes = tuple(int(round(30.0 * f / camera.depth_mm(on_face)))
+                             for f in (camera.K[0, 0], camera.K[1, 1]))
+                cv2.ellipse(frames[c], (int(round(u)), int(round(v))), axes, 0, 0, 360,
+                            SKIN_BGR, -1)
+        res, state = segmentation.segment_frame(k, frames, backgrounds, rig, state,
+                                                settings=seg, subject=settings.subject)
+        error = np.linalg.norm(res.head_mm - head)
+        assert error > 15.0 if k < 6 else error < 5.0, (k, error)
+    assert state.agreed_frame == 5
 
 
 def test_the_face_is_followed_beyond_its_cells_and_the_hand_is_not(settings, rig) -> None:
