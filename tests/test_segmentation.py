@@ -278,6 +278,29 @@ def test_a_hand_raised_above_a_hidden_face_is_not_taken_for_the_head(settings, r
     assert segmentation._choose_head(blobs, windows, rig, fg, seg, subject, prior)[:2] == (-1, -1)
 
 
+def _seen_px(camera, point_mm, size_mm: float) -> tuple[int, int]:
+    """(across, down) px that `size_mm` at `point_mm` spans in `camera`'s image."""
+    z = camera.depth_mm(np.asarray(point_mm, float))
+    return tuple(int(round(size_mm * f / z)) for f in (camera.K[0, 0], camera.K[1, 1]))
+
+
+def _segment_person(rig, settings, head_mm, hand_mm, frames: int, dress):
+    """Segment `frames` frames of `_person_frames` (the face 40 mm across, as each view sees
+    it) at downsample 4, `dress(k, images)` drawing on frame k's images first: the results
+    and the last state."""
+    bg = _image(480, 640)
+    seg = replace(settings.segment, downsample=4)
+    backgrounds = segmentation.prepare_backgrounds((bg, bg), seg)
+    state, results = segmentation.SegmentState(), []
+    for k in range(frames):
+        images = _person_frames(rig, settings, head_mm, hand_mm, face_mm=40.0)
+        dress(k, images)
+        res, state = segmentation.segment_frame(k, images, backgrounds, rig, state,
+                                                settings=seg, subject=settings.subject)
+        results.append(res)
+    return results, state
+
+
 def _person_frames(rig, settings, head_mm, hand_mm, *, faces=(True, True), face_mm=None):
     """Per camera a frame of a grey room with a shirt where the body model puts the torso, a
     skin disc where the face is (where `faces` says it is seen) and one where the hand is:
@@ -291,9 +314,7 @@ def _person_frames(rig, settings, head_mm, hand_mm, *, faces=(True, True), face_
         torso = foreground.body_part_mask(head_mm, settings.subject, camera, (640, 480),
                                             "torso")
         img[torso] = (120, 80, 50)
-        face_px = (18, 18) if face_mm is None else tuple(
-            int(round(face_mm * f / camera.depth_mm(np.asarray(head_mm, float))))
-            for f in (camera.K[0, 0], camera.K[1, 1]))
+        face_px = (18, 18) if face_mm is None else _seen_px(camera, head_mm, face_mm)
         for X, seen, axes in ((head_mm, faces[c], face_px), (hand_mm, True, (18, 18))):
             u, v = camera.project(np.asarray(X, float)[None])[0]
             colour = SKIN_BGR if seen else (120, 80, 50)   # hidden: the sleeve is over it
@@ -346,21 +367,16 @@ def test_the_head_is_held_where_both_faces_are_partly_hidden_soon_after_the_star
 
     head = np.array([0.0, -150.0, 1800.0])
     hand = head + [250.0, 250.0, -150.0]
-    bg = _image(480, 640)
-    seg = replace(settings.segment, downsample=4)
-    backgrounds = segmentation.prepare_backgrounds((bg, bg), seg)
-    state = segmentation.SegmentState()
-    for k in range(10):
-        frames = _person_frames(rig, settings, head, hand, face_mm=40.0)
-        if k >= 7:
-            for c, cover in enumerate((0.4, 0.75)):   # the sleeve over the face's right side
-                camera = rig.camera(segmentation.CAMERAS[c])
-                u, v = camera.project(head[None])[0]
-                x = int(round(u + (1.0 - cover) * 40.0 * camera.K[0, 0] / camera.depth_mm(head)))
-                cv2.rectangle(frames[c], (x, int(v) - 20), (x + 40, int(v) + 20),
-                              (120, 80, 50), -1)
-        res, state = segmentation.segment_frame(k, frames, backgrounds, rig, state,
-                                                settings=seg, subject=settings.subject)
+
+    def sleeve(k, images):
+        for c, cover in enumerate((0.4, 0.75) if k >= 7 else ()):   # over the face's right
+            camera = rig.camera(segmentation.CAMERAS[c])
+            u, v = camera.project(head[None])[0]
+            x = int(round(u + (1.0 - cover) * _seen_px(camera, head, 40.0)[0]))
+            cv2.rectangle(images[c], (x, int(v) - 20), (x + 40, int(v) + 20), (120, 80, 50), -1)
+
+    results, state = _segment_person(rig, settings, head, hand, 10, sleeve)
+    for k, res in enumerate(results):
         assert res.views[0].head_blob >= 0 and res.views[1].head_blob >= 0
         assert np.linalg.norm(res.head_mm - head) < 10.0, k
     assert state.agreed_frame == 6 and [len(h) for h in state.head_areas] == [7, 7]
@@ -376,22 +392,16 @@ def test_whole_faces_off_the_usual_areas_of_a_merged_face_are_not_held(settings,
     head = np.array([0.0, -150.0, 1800.0])
     hand = head + [250.0, 250.0, -150.0]
     on_face = head + [45.0, 40.0, -40.0]
-    bg = _image(480, 640)
-    seg = replace(settings.segment, downsample=4)
-    backgrounds = segmentation.prepare_backgrounds((bg, bg), seg)
-    state = segmentation.SegmentState()
-    for k in range(10):
-        frames = _person_frames(rig, settings, head, hand, face_mm=40.0)
-        if k < 6:
-            for c, cam in enumerate(segmentation.CAMERAS):
-                camera = rig.camera(cam)
-                u, v = camera.project(on_face[None])[0]
-                axes = tuple(int(round(30.0 * f / camera.depth_mm(on_face)))
-                             for f in (camera.K[0, 0], camera.K[1, 1]))
-                cv2.ellipse(frames[c], (int(round(u)), int(round(v))), axes, 0, 0, 360,
-                            SKIN_BGR, -1)
-        res, state = segmentation.segment_frame(k, frames, backgrounds, rig, state,
-                                                settings=seg, subject=settings.subject)
+
+    def hand_on_face(k, images):
+        for c, cam in enumerate(segmentation.CAMERAS if k < 6 else ()):
+            camera = rig.camera(cam)
+            u, v = camera.project(on_face[None])[0]
+            cv2.ellipse(images[c], (int(round(u)), int(round(v))),
+                        _seen_px(camera, on_face, 30.0), 0, 0, 360, SKIN_BGR, -1)
+
+    results, state = _segment_person(rig, settings, head, hand, 10, hand_on_face)
+    for k, res in enumerate(results):
         error = np.linalg.norm(res.head_mm - head)
         assert error > 15.0 if k < 6 else error < 5.0, (k, error)
     assert state.agreed_frame == 5
