@@ -134,10 +134,11 @@ class SegmentState:
 # may be to stand in for a view.
 _AREA_HISTORY = 15
 _AGREED_MAX_AGE = 30
-# A head moves about a millimetre a frame, and its depth is measured to some 15 mm (a face's
-# centre to half a pixel): the last agreed head is the median of the last few agreed points, so
-# that one face partly hidden yet agreeing (a hand over its edge takes little of its area but
-# moves its centre a pixel or two) does not become the head held for the frames after.
+# A head moves about a millimetre a frame, and its depth rests on the faces' centres to a pixel
+# (some 45 mm a pixel of disparity at 1.7 m): the last agreed head is the median of the last
+# few agreed points, so that one face partly hidden yet agreeing (a hand over its edge takes
+# little of its area but moves its centre a pixel or two) does not become the head held for
+# the frames after.
 _AGREED_HEADS = 5
 _AGREED_HEADS_SPAN = 15
 
@@ -146,12 +147,12 @@ def remember_face(state: SegmentState, agreed: bool | None, areas_px: tuple[floa
                   head_mm: np.ndarray, frame: int, *, tolerance: float) -> SegmentState:
     """`state` with the face memory updated after a frame: an agreed face (`agreed` True) adds
     its areas to each view's history and its head point to the last agreed heads (whose
-    median is `agreed_head_mm`, see `_AGREED_HEADS`); a face in both views
-    that did not agree (False) counts one more frame of disagreement (None: no face in both,
-    the count starts again). After more than `_AGREED_MAX_AGE` disagreeing frames in a row the
-    histories are learnt again: longer than the last agreed head may stand in for the face,
-    the usual areas were learnt from faces that were not whole (a session that starts with
-    the hand at the face), or the face has changed. The old histories are kept aside: where the
+    median is `agreed_head_mm`, see `_AGREED_HEADS`); a face in both views that did not agree
+    (False) counts one more frame of disagreement (None: no face in both, the count starts
+    again). After more than `_AGREED_MAX_AGE` disagreeing frames in a row the histories are
+    learnt again: longer than the last agreed head may stand in for the face, the usual areas
+    were learnt from faces that were not whole (a session that starts with the hand at the
+    face), or the face has changed. The old histories are kept aside: where the
     first face agreed on again is within half of `tolerance` (a fraction) of their usual areas
     in both views, it is the face they knew (a hand held at the face for long), and they come
     back."""
@@ -632,7 +633,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             X = point_on_ray_near(rig.camera(CAMERAS[good]), views[good].head_px,
                                   state.agreed_head_mm)
             views = _head_projected(views, X, rig, (off,))
-        elif not agreed and (settled or recent and not matched) \
+        elif not agreed and (settled or (recent and not matched)) \
                 and faces_off_usual(areas, state.head_areas, tolerance=tol):
             # Both faces, or one with nothing to borrow from, off their usual areas: merged
             # with the hand or hidden by the arm. Neither centre is the face's: hold the head.
