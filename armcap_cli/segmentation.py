@@ -112,15 +112,12 @@ class SegmentState:
     skin_boxes: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
     # Per camera the learnt look of the head/torso area (see `body_changes`).
     body_templates: tuple[BodyTemplate, BodyTemplate] = (BodyTemplate(), BodyTemplate())
-    # Per camera the face's area (px) in the last frames where the two views agreed on it, and
-    # the head point and frame of the last such frame (see `one_view_face`).
+    # Per camera the face's area (px) in the last frames where the two views agreed on it (see
+    # `one_view_face`).
     head_areas: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
     # The histories before they were last learnt again (see `remember_face`).
     earlier_head_areas: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
-    agreed_head_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    agreed_frame: int = -1
-    # (frame, head point) of the last `_AGREED_HEADS` agreed frames; `agreed_head_mm` is the
-    # median of those within `_AGREED_HEADS_SPAN` frames of the last.
+    # (frame, head point) of the last `_AGREED_HEADS` agreed frames (see `agreed_head_mm`).
     agreed_heads: tuple[tuple[int, np.ndarray], ...] = ()
     disagreed: int = 0   # frames in a row with a face in both views that did not agree
     headless: int = 0    # frames in a row without a head pair (see `_BOX_RESET_MISSES`)
@@ -128,6 +125,21 @@ class SegmentState:
     hand_areas: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
     # Per camera where the face's skin lay in the last frame the views agreed on it.
     face_shapes: tuple[FaceShape | None, FaceShape | None] = (None, None)
+
+    @property
+    def agreed_frame(self) -> int:
+        """The last frame the views agreed on the face, -1 if none."""
+        return self.agreed_heads[-1][0] if self.agreed_heads else -1
+
+    @property
+    def agreed_head_mm(self) -> np.ndarray:
+        """(3,) the last agreed head: the median of the agreed head points within
+        `_AGREED_HEADS_SPAN` frames of the last; NaN if none."""
+        if not self.agreed_heads:
+            return np.full(3, np.nan)
+        last = self.agreed_frame
+        return np.median([X for f, X in self.agreed_heads if last - f <= _AGREED_HEADS_SPAN],
+                         axis=0)
 
 
 # The face- and hand-area histories' length, and how old (frames) the last agreed head point
@@ -165,10 +177,7 @@ def remember_face(state: SegmentState, agreed: bool | None, areas_px: tuple[floa
         areas = tuple((*h, float(a))[-_AREA_HISTORY:]
                       for h, a in zip(old, areas_px, strict=True))
         heads = (*state.agreed_heads, (frame, np.asarray(head_mm, float)))[-_AGREED_HEADS:]
-        near = [X for f, X in heads if frame - f <= _AGREED_HEADS_SPAN]
-        return replace(state, head_areas=(areas[0], areas[1]),
-                       agreed_head_mm=np.median(near, axis=0), agreed_frame=frame,
-                       agreed_heads=heads, disagreed=0)
+        return replace(state, head_areas=(areas[0], areas[1]), agreed_heads=heads, disagreed=0)
     disagreed = 0 if agreed is None else state.disagreed + 1
     if disagreed > _AGREED_MAX_AGE:
         earlier = state.head_areas if any(state.head_areas) else state.earlier_head_areas
