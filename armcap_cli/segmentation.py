@@ -56,6 +56,7 @@ from armcap_cli.foreground import (
 from armcap_cli.rig import CAMERAS, StereoRig
 from armcap_cli.skin_blobs import (
     SkinBlobs,
+    blob_at,
     blob_cells_of,
     centre_below_hair,
     complete_cut_centre,
@@ -562,7 +563,15 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     shoulder = np.array([body.shoulder_from_head(ref_head, subject),
                          body.shoulder_from_head(state.agreed_head_mm, subject) if recent
                          else np.full(3, np.nan)])
-    di, dj = _choose_hand(blobs, hand_win, head_idx, rig, shoulder, seg, subject)
+    # A head seen in one view only: the other view's blob over its projection is that view's
+    # face, merged with the hand (so no face-shaped pair), and no hand by itself.
+    not_hand = head_idx
+    if min(head_idx) < 0 <= max(head_idx):
+        unseen = head_idx.index(-1)
+        uv = rig.camera(CAMERAS[unseen]).project(np.asarray(head_mm, float)[None])[0]
+        not_hand = tuple(blob_at(blobs[c], uv) if c == unseen else head_idx[c]
+                         for c in range(2))
+    di, dj = _choose_hand(blobs, hand_win, not_hand, rig, shoulder, seg, subject)
     hand_blobs = blobs
     if min(di, dj) < 0 and seg.hand_on_face and seg.body_template \
             and np.all(np.isfinite(head_mm)):

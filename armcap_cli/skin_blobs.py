@@ -267,6 +267,19 @@ def hand_outline(xs: np.ndarray, ys: np.ndarray, foreground: np.ndarray, *,
     return np.array([cx, cy]), float(area)
 
 
+def blob_at(blobs: SkinBlobs, uv_px: np.ndarray) -> int:
+    """Index of the blob whose coarse cell holds the full-resolution point `uv_px`; -1 where
+    none does (no skin there, outside the image or not finite)."""
+    uv = np.asarray(uv_px, np.float64)
+    if not np.all(np.isfinite(uv)):
+        return -1
+    x, y = int(uv[0]) // blobs.downsample, int(uv[1]) // blobs.downsample
+    h, w = blobs.labels.shape
+    if not (0 <= x < w and 0 <= y < h) or uv[0] < 0 or uv[1] < 0:
+        return -1
+    return int(blobs.labels[y, x]) - 1
+
+
 def blob_cells_of(blobs: SkinBlobs, index: int, *, grow: int = 0) -> np.ndarray:
     """(H, W) bool: the full-resolution area of blob `index`'s coarse cells, grown by `grow`
     cells."""

@@ -287,13 +287,14 @@ def _seen_px(camera, point_mm, size_mm: float) -> tuple[int, int]:
 def _segment_person(rig, settings, head_mm, hand_mm, frames: int, dress):
     """Segment `frames` frames of `_person_frames` (the face 40 mm across, as each view sees
     it) at downsample 4, `dress(k, images)` drawing on frame k's images first: the results
-    and the last state."""
+    and the last state. `hand_mm` may be a function of the frame."""
     bg = _image(480, 640)
     seg = replace(settings.segment, downsample=4)
     backgrounds = segmentation.prepare_backgrounds((bg, bg), seg)
     state, results = segmentation.SegmentState(), []
     for k in range(frames):
-        images = _person_frames(rig, settings, head_mm, hand_mm, face_mm=40.0)
+        images = _person_frames(rig, settings, head_mm,
+                                hand_mm(k) if callable(hand_mm) else hand_mm, face_mm=40.0)
         dress(k, images)
         res, state = segmentation.segment_frame(k, images, backgrounds, rig, state,
                                                 settings=seg, subject=settings.subject)
@@ -405,6 +406,35 @@ def test_whole_faces_off_the_usual_areas_of_a_merged_face_are_not_held(settings,
         error = np.linalg.norm(res.head_mm - head)
         assert error > 15.0 if k < 6 else error < 5.0, (k, error)
     assert state.agreed_frame == 5
+
+
+def test_a_face_merged_with_the_hand_in_one_view_is_not_taken_for_the_hand(settings, rig
+                                                                          ) -> None:
+    # Hard 1618: a hand 500 mm before the face comes towards it from the side. In the right
+    # view it meets the face on the same image row and the two are one blob; in the left view
+    # it is still apart. The merged blob pairs with neither view's face (its centre makes the
+    # pair 300 mm deep), so the head is the left face alone, and the merged blob was free to
+    # pair with the left view's hand: its centre on the hand's epipolar line, the "hand" 105-121
+    # mm off in depth. The blob over the head's projection is that view's face: no hand. Once
+    # the body templates have learnt the face, taking it out leaves the hand.
+    from armcap_cli.face_memory import point_on_ray_near
+
+    head = np.array([0.0, -150.0, 1800.0])
+    right = rig.camera("right")
+    merged = point_on_ray_near(right, right.project(head[None])[0] + [30.0, 0.0],
+                               head + [0.0, 0.0, -500.0])
+
+    def hand(k):
+        return merged + [max(0, 10 - k) * 10.0, 0.0, 0.0]
+
+    results, _ = _segment_person(rig, settings, head, hand, 16, lambda k, images: None)
+    for k, res in enumerate(results):
+        assert np.linalg.norm(res.head_mm - head) < 5.0, k
+        merged_blob = res.views[1].head_blob < 0
+        assert merged_blob == (k >= 9), k
+        if merged_blob and res.views[1].hand_blob >= 0:
+            assert np.linalg.norm(res.hand_mm - hand(k)) < 15.0, k
+    assert all(res.views[1].hand_blob >= 0 for res in results[13:])
 
 
 def test_the_face_is_followed_beyond_its_cells_and_the_hand_is_not(settings, rig) -> None:
@@ -613,6 +643,20 @@ def test_a_hand_over_the_face_in_its_colour_is_split_from_it_along_its_edge(sett
         part = skin_blobs.measure_part(off[c], k)
         assert 0.85 < part.area_px / mask.sum() < 1.15, (c, part.area_px / mask.sum())
         assert np.linalg.norm(part.uv_px - centre) < 2.0, (c, part.uv_px, centre)
+
+
+def test_blob_at_names_the_blob_under_a_point_and_none_off_the_skin() -> None:
+    mask = np.zeros((48, 64), bool)
+    mask[4:20, 4:20] = True
+    mask[28:44, 40:60] = True
+    blobs = skin_blobs.find_blobs(mask, downsample=4)
+    for uv in ([11.5, 11.5], [50.0, 36.0]):
+        k = skin_blobs.blob_at(blobs, np.array(uv))
+        assert k >= 0 and np.linalg.norm(blobs.centroids_px[k] - uv) < 1.0
+    assert skin_blobs.blob_at(blobs, np.array([11.5, 11.5])) != skin_blobs.blob_at(
+        blobs, np.array([50.0, 36.0]))
+    for uv in ([30.0, 10.0], [np.nan, 5.0], [70.0, 10.0], [-3.0, 10.0], [10.0, 48.0]):
+        assert skin_blobs.blob_at(blobs, np.array(uv)) == -1, uv
 
 
 def test_a_face_shape_moves_with_the_head_point() -> None:
