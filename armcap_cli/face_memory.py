@@ -57,18 +57,32 @@ def face_shape_mask(shape: FaceShape, anchor_px: np.ndarray, image_size_px: tupl
 _AREA_MIN_HISTORY = 3
 
 
-def faces_agree(area_left_px: float, area_right_px: float, head_mm: np.ndarray,
-                rig: StereoRig, *, tolerance: float) -> bool:
-    """Do the two views' face areas agree with one face at `head_mm`? Each camera sees it at an
-    area proportional to fx * fy / depth^2; a face half hidden by the arm, or merged with the
-    hand, in one view breaks that proportion by more than `tolerance` (a fraction)."""
-    scale = []
+def view_scales(head_mm: np.ndarray, rig: StereoRig) -> np.ndarray:
+    """(2, 2) per camera (left, right) how many px a millimetre at `head_mm` spans across and
+    down: fx / depth and fy / depth."""
+    out = []
     for cam in CAMERAS:
         camera = rig.camera(cam)
-        z = float(camera.depth_mm(head_mm))
-        scale.append(camera.K[0, 0] * camera.K[1, 1] / max(z, 1.0) ** 2)
-    ratio = (area_left_px / area_right_px) / (scale[0] / scale[1])
-    return bool(abs(np.log(ratio)) <= np.log1p(tolerance))
+        z = max(float(camera.depth_mm(head_mm)), 1.0)
+        out.append((camera.K[0, 0] / z, camera.K[1, 1] / z))
+    return np.array(out)
+
+
+def area_ratio(area_left_px: float, area_right_px: float, head_mm: np.ndarray,
+               rig: StereoRig) -> float:
+    """log of the left face's area over the right's, each as its camera would see a face at
+    `head_mm` (proportional to fx * fy / depth^2): 0 for one whole face in both views."""
+    scale = np.prod(view_scales(head_mm, rig), axis=1)
+    return float(np.log((area_left_px / area_right_px) / (scale[0] / scale[1])))
+
+
+def faces_agree(area_left_px: float, area_right_px: float, head_mm: np.ndarray,
+                rig: StereoRig, *, tolerance: float) -> bool:
+    """Do the two views' face areas agree with one face at `head_mm`? A face half hidden by the
+    arm, or merged with the hand, in one view breaks `area_ratio` by more than `tolerance` (a
+    fraction)."""
+    return bool(abs(area_ratio(area_left_px, area_right_px, head_mm, rig))
+                <= np.log1p(tolerance))
 
 
 def point_on_ray_near(camera, uv_px: np.ndarray, near_mm: np.ndarray) -> np.ndarray:

@@ -34,6 +34,7 @@ from armcap_cli.body_template import (
 from armcap_cli.config import SegmentSettings, SkinSettings, Subject
 from armcap_cli.face_memory import (
     FaceShape,
+    area_ratio,
     face_shape,
     face_shape_mask,
     faces_agree,
@@ -41,6 +42,7 @@ from armcap_cli.face_memory import (
     off_usual,
     one_view_face,
     point_on_ray_near,
+    view_scales,
 )
 from armcap_cli.face_split import face_of_merged_skin
 from armcap_cli.foreground import (
@@ -55,10 +57,12 @@ from armcap_cli.foreground import (
 )
 from armcap_cli.rig import CAMERAS, StereoRig
 from armcap_cli.skin_blobs import (
+    BlobPart,
     SkinBlobs,
     blob_at,
     blob_cells_of,
     centre_below_hair,
+    centre_from_free_edge,
     complete_cut_centre,
     find_blobs,
     hand_outline,
@@ -484,6 +488,49 @@ def _head_projected(views: list[ViewResult], head_mm: np.ndarray, rig: StereoRig
     return out
 
 
+# How far the two views' face heights may differ (a fraction, scaled to one depth) for one face
+# to be hidden from the side.
+_SIDE_HIDDEN_HEIGHT = 0.1
+
+
+def _height(part: BlobPart) -> float:
+    """A blob's height in px, between its pixels' 1st and 99th percentile rows."""
+    return max(float(np.percentile(part.ys, 99.0) - np.percentile(part.ys, 1.0)), 1.0)
+
+
+def _side_hidden_face(views: list[ViewResult], faces: tuple[BlobPart, BlobPart],
+                      head_mm: np.ndarray, rig: StereoRig, tolerance: float
+                      ) -> list[ViewResult]:
+    """`views` with the centre of a face the arm hides a side of, in one view, taken from its
+    free edge (`centre_from_free_edge`); unchanged where the areas agree within `tolerance`.
+
+    For the views that have not agreed yet: no agreed head lends its depth, and the face's
+    centroid lies off towards its free side (standard 1502 starts with the raised arm over the
+    right view's face, the head 150 mm short for 25 frames). The hand is a blob of its own in
+    both views, so neither face has taken it in: the smaller is the hidden one, and the arm hides
+    its side towards the hand. Hidden from the side, it is as tall as the whole one (within
+    `_SIDE_HIDDEN_HEIGHT`, the two scaled to one depth): faces of sizes the rig cannot see
+    together, or cut at the top or bottom, keep their centroids.
+    """
+    r = area_ratio(views[0].head_area_px, views[1].head_area_px, head_mm, rig)
+    if not abs(r) > np.log1p(tolerance):
+        return views
+    hidden = 1 if r > 0 else 0
+    whole = 1 - hidden
+    side = views[hidden].hand_px[0] - views[hidden].head_px[0]
+    if not (np.isfinite(side) and side != 0 and faces[hidden].xs.size and faces[whole].xs.size):
+        return views
+    scales = view_scales(head_mm, rig)
+    tall = _height(faces[hidden]) / _height(faces[whole]) * scales[whole, 1] / scales[hidden, 1]
+    if abs(np.log(tall)) > np.log1p(_SIDE_HIDDEN_HEIGHT):
+        return views
+    u = centre_from_free_edge(faces[hidden].xs, faces[whole].xs, views[whole].head_px[0],
+                              cut_hi=side > 0, scale=scales[whole, 0] / scales[hidden, 0])
+    out = list(views)
+    out[hidden] = replace(views[hidden], head_px=np.array([u, views[hidden].head_px[1]]))
+    return out
+
+
 def subject_skin(frame_skin: np.ndarray, background: Background, changed: np.ndarray
                  ) -> np.ndarray:
     """Skin of the subject: skin pixels of the frame, less those that were skin-coloured in the
@@ -658,6 +705,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             # Before the prior is settled the usual areas may be a merged face and hand's (the
             # views agree on that too); two faces off them that match each other are whole.
             views = _head_projected(views, np.asarray(state.agreed_head_mm, float), rig, (0, 1))
+        elif not recent and not agreed and hand_blobs is blobs and min(hand_idx) >= 0:
+            views = _side_hidden_face(views, (parts[0][0], parts[1][0]), head_mm, rig, tol)
     for v in views:
         head_px.append(v.head_px)
         hand_px.append(v.hand_px)

@@ -412,6 +412,23 @@ def _centre_by_profile(cut_u: np.ndarray, other_u: np.ndarray, other_centre: flo
     return float(s * (lo + s * other_centre - olo - shift))
 
 
+# The percentile of a blob's pixel columns taken as its edge: a speck of noise is no edge.
+_EDGE_PERCENTILE = 1.0
+
+
+def centre_from_free_edge(cut_u: np.ndarray, whole_u: np.ndarray, whole_centre: float, *,
+                          cut_hi: bool, scale: float) -> float:
+    """Centre along u of a blob something hides on its high-u (`cut_hi`) or low-u side, from the
+    same blob whole in the other view, seen `scale` times as wide there as here.
+
+    `cut_u` and `whole_u` (N,) are the two blobs' pixel columns. The free edge is the object's
+    own in both views: the centre lies the whole view's offset from that edge, scaled, beyond it.
+    """
+    q = _EDGE_PERCENTILE if cut_hi else 100.0 - _EDGE_PERCENTILE
+    free, whole_free = float(np.percentile(cut_u, q)), float(np.percentile(whole_u, q))
+    return free + (whole_centre - whole_free) / scale
+
+
 def complete_cut_centre(uv_px: np.ndarray, part: BlobPart, other_uv_px: np.ndarray,
                         other_part: BlobPart, image_size_px: tuple[int, int]) -> np.ndarray:
     """(2,) centre of a blob the image border cuts, from the same blob in the other view.

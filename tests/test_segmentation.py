@@ -383,6 +383,34 @@ def test_the_head_is_held_where_both_faces_are_partly_hidden_soon_after_the_star
     assert state.agreed_frame == 6 and [len(h) for h in state.head_areas] == [7, 7]
 
 
+@pytest.mark.parametrize("side", [1, -1])
+def test_a_face_the_arm_hides_a_side_of_before_the_views_ever_agree_keeps_its_centre(
+        settings, rig, side: int) -> None:
+    # Standard 1502 starts with the raised arm over the right side of the right view's face:
+    # the views never agree, so no agreed head lends its depth, and the face's centroid lies
+    # off towards its free side (8 px; the head 150 mm short for 25 frames). The hand is a blob
+    # of its own in both views, so neither face has taken it in: the smaller face is the hidden
+    # one, on the side towards the hand, and its centre lies the whole view's offset from the
+    # free edge beyond that edge. The same mirrored: the hand and the sleeve on the left.
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [side * 250.0, -250.0, -150.0]    # raised, beside the face in both images
+
+    def sleeve(k, images):
+        camera = rig.camera("right")
+        u, v = camera.project(head[None])[0]
+        x = int(round(u + side * 0.45 * _seen_px(camera, head, 40.0)[0]))
+        cv2.rectangle(images[1], (x, int(v) - 25), (x + side * 40, int(v) + 25), (120, 80, 50),
+                      -1)
+
+    results, state = _segment_person(rig, settings, head, hand, 6, sleeve)
+    for k, res in enumerate(results):
+        assert res.views[0].hand_blob >= 0 and res.views[1].hand_blob >= 0, k
+        assert np.linalg.norm(res.head_mm - head) < 10.0, (k, res.head_mm - head)
+    assert state.agreed_frame < 0
+
+
 def test_whole_faces_off_the_usual_areas_of_a_merged_face_are_not_held(settings, rig) -> None:
     # Hard 1618: the hand lies on the face in both views in the first agreed frames, so the
     # usual areas and the agreed head are the merged blob's; then the hand leaves. Both whole
@@ -643,6 +671,19 @@ def test_a_hand_over_the_face_in_its_colour_is_split_from_it_along_its_edge(sett
         part = skin_blobs.measure_part(off[c], k)
         assert 0.85 < part.area_px / mask.sum() < 1.15, (c, part.area_px / mask.sum())
         assert np.linalg.norm(part.uv_px - centre) < 2.0, (c, part.uv_px, centre)
+
+
+@pytest.mark.parametrize("cut_hi", [True, False])
+def test_a_face_hidden_on_one_side_is_centred_from_its_free_edge(cut_hi: bool) -> None:
+    # A face 60 px across in one view, 0.8 times as wide in the other with its far 35 % hidden:
+    # the centroid lies 7 px off towards the free side, the free edge names the centre.
+    ys, xs = np.mgrid[0:80, 0:120]
+    whole = (xs - 40.0) ** 2 / 30.0 ** 2 + (ys - 40.0) ** 2 / 36.0 ** 2 <= 1.0
+    seen = (xs - 70.0) ** 2 / 24.0 ** 2 + (ys - 40.0) ** 2 / 28.8 ** 2 <= 1.0
+    seen &= (xs < 70.0 + 0.3 * 24.0) if cut_hi else (xs > 70.0 - 0.3 * 24.0)
+    u = skin_blobs.centre_from_free_edge(xs[seen], xs[whole], 40.0, cut_hi=cut_hi, scale=1.25)
+    assert abs(xs[seen].mean() - 70.0) > 4.0
+    assert abs(u - 70.0) < 1.0
 
 
 def test_blob_at_names_the_blob_under_a_point_and_none_off_the_skin() -> None:
