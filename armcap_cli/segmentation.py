@@ -706,6 +706,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             # views agree on that too); two faces off them that match each other are whole.
             views = _head_projected(views, np.asarray(state.agreed_head_mm, float), rig, (0, 1))
         elif not recent and not agreed and hand_blobs is blobs and min(hand_idx) >= 0:
+            # No agreed head to borrow a ray at: a face the arm hides a side of, and a hand
+            # apart from both faces, is centred from its free edge.
             views = _side_hidden_face(views, (parts[0][0], parts[1][0]), head_mm, rig, tol)
     for v in views:
         head_px.append(v.head_px)

@@ -273,11 +273,9 @@ def blob_at(blobs: SkinBlobs, uv_px: np.ndarray) -> int:
     uv = np.asarray(uv_px, np.float64)
     if not np.all(np.isfinite(uv)):
         return -1
-    x, y = int(uv[0]) // blobs.downsample, int(uv[1]) // blobs.downsample
+    x, y = (np.floor(uv) // blobs.downsample).astype(np.int64)
     h, w = blobs.labels.shape
-    if not (0 <= x < w and 0 <= y < h) or uv[0] < 0 or uv[1] < 0:
-        return -1
-    return int(blobs.labels[y, x]) - 1
+    return int(blobs.labels[y, x]) - 1 if 0 <= x < w and 0 <= y < h else -1
 
 
 def blob_cells_of(blobs: SkinBlobs, index: int, *, grow: int = 0) -> np.ndarray:
