@@ -130,6 +130,10 @@ class SegmentState:
     hand_areas: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
     # Per camera where the face's skin lay in the last frame the views agreed on it.
     face_shapes: tuple[FaceShape | None, FaceShape | None] = (None, None)
+    # (frame, (left, right) face areas, head point) of the last frame, before the views agreed,
+    # with the hand a blob of its own in both views: faces that held no hand (see
+    # `_merged_since_apart`).
+    apart: tuple[int, tuple[float, float], np.ndarray] | None = None
 
     @property
     def agreed_frame(self) -> int:
@@ -531,6 +535,17 @@ def _side_hidden_face(views: list[ViewResult], faces: tuple[BlobPart, BlobPart],
     return out
 
 
+def _merged_since_apart(areas_px: tuple[float, float], state: SegmentState, frame: int,
+                        tolerance: float) -> bool:
+    """Have both faces grown by more than `tolerance` (a fraction) since the hand was last apart
+    from them (`SegmentState.apart`, at most `_AGREED_MAX_AGE` frames ago)? Then the hand lies
+    on the face in both views, and the two merged blobs may even agree (hard 1618's did, its
+    head 90 mm short for 12 frames: a hand in front of the face is nearer the cameras)."""
+    if state.apart is None or frame - state.apart[0] > _AGREED_MAX_AGE:
+        return False
+    return all(a > (1.0 + tolerance) * b for a, b in zip(areas_px, state.apart[1], strict=True))
+
+
 def subject_skin(frame_skin: np.ndarray, background: Background, changed: np.ndarray
                  ) -> np.ndarray:
     """Skin of the subject: skin pixels of the frame, less those that were skin-coloured in the
@@ -678,6 +693,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         head_mm = point_on_ray_near(rig.camera(CAMERAS[seen]), views[seen].head_px, prior)
         views = _head_projected(views, head_mm, rig, (1 - seen,))
     agreed = None
+    apart = hand_blobs is blobs and min(hand_idx) >= 0   # the hand a blob of its own in both
+    watch_apart = False
     if seg.head_view_check and min(head_idx) >= 0 and not face_held:
         areas = (views[0].head_area_px, views[1].head_area_px)
         ref = state.agreed_head_mm if recent else head_mm
@@ -688,7 +705,9 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                     for dev in map(off_usual, areas, state.head_areas))
         matched = bool(np.all(np.isfinite(ref)) and faces_agree(*areas, ref, rig,
                                                                   tolerance=tol / 2))
-        agreed = usual and matched
+        watch_apart = not recent and apart
+        merged = not recent and not apart and _merged_since_apart(areas, state, frame, tol)
+        agreed = usual and matched and not merged
         off = None if agreed or not recent else \
             one_view_face(areas, state.head_areas, tolerance=tol)
         if off is not None:
@@ -705,16 +724,23 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             # Before the prior is settled the usual areas may be a merged face and hand's (the
             # views agree on that too); two faces off them that match each other are whole.
             views = _head_projected(views, np.asarray(state.agreed_head_mm, float), rig, (0, 1))
-        elif not recent and not agreed and hand_blobs is blobs and min(hand_idx) >= 0:
+        elif not recent and not agreed and apart:
             # No agreed head to borrow a ray at: a face the arm hides a side of, and a hand
             # apart from both faces, is centred from its free edge.
             views = _side_hidden_face(views, (parts[0][0], parts[1][0]), head_mm, rig, tol)
+        elif merged:
+            # The hand has joined both faces: the head is held where it was while apart.
+            views = _head_projected(views, np.asarray(state.apart[2], float), rig, (0, 1))
     for v in views:
         head_px.append(v.head_px)
         hand_px.append(v.hand_px)
     tri = triangulation.triangulate(np.array([head_px[0], hand_px[0]]),
                                     np.array([head_px[1], hand_px[1]]), rig, refine=False)
     head_mm, hand_mm = tri.points_mm[0], tri.points_mm[1]
+    last_apart = state.apart
+    if watch_apart and np.all(np.isfinite(head_mm)):
+        last_apart = (frame, (float(views[0].head_area_px), float(views[1].head_area_px)),
+                      head_mm)
 
     forget = seg.forget_after_misses
     new_head = tuple(t.observed(frame, v.head_px) if v.head_blob >= 0 else t.missed(
@@ -781,7 +807,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                         head_frame=frame if np.all(np.isfinite(head_mm)) else state.head_frame,
                         skin_boxes=(boxes[0], boxes[1]),
                         body_templates=(templates[0], templates[1]), headless=headless,
-                        hand_areas=hand_areas)
+                        hand_areas=hand_areas, apart=last_apart)
     windows = tuple((head_win[c], hand_win[c]) for c in range(2))
     result = FrameSegmentation((views[0], views[1]), head_mm, hand_mm, (sils[0], sils[1]),
                                tuple(rois), (blobs[0], blobs[1]), windows)

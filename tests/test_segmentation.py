@@ -411,6 +411,38 @@ def test_a_face_the_arm_hides_a_side_of_before_the_views_ever_agree_keeps_its_ce
     assert state.agreed_frame < 0
 
 
+def test_a_hand_that_joins_both_faces_before_the_views_ever_agree_leaves_the_head_held(
+        settings, rig) -> None:
+    # Hard 1618: the arm hides a side of the right view's face, so the views never agree; the
+    # hand, apart from the faces at first, comes onto the face in both views. The two merged
+    # blobs grew by 1.7x and 1.9x, their pair lay 90 mm short (a hand before the face is
+    # nearer), and they even agreed. Both faces grown since the hand was last apart: the head
+    # is held where it was then, and they do not agree (here 69 mm off without the hold).
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    on_face = head + [30.0, 40.0, -60.0]
+
+    def hand(k):
+        return head + [250.0, -250.0, -150.0] if k < 4 else on_face
+
+    def dress(k, images):
+        camera = rig.camera("right")
+        u, v = camera.project(head[None])[0]
+        x = int(round(u + 0.45 * _seen_px(camera, head, 40.0)[0]))
+        cv2.rectangle(images[1], (x, int(v) - 25), (x + 40, int(v) + 25), (120, 80, 50), -1)
+        for c, cam in enumerate(segmentation.CAMERAS if k >= 4 else ()):
+            cam_ = rig.camera(cam)
+            uv = cam_.project(on_face[None])[0]
+            cv2.ellipse(images[c], (int(round(uv[0])), int(round(uv[1]))),
+                        _seen_px(cam_, on_face, 30.0), 0, 0, 360, SKIN_BGR, -1)
+
+    results, state = _segment_person(rig, settings, head, hand, 10, dress)
+    for k, res in enumerate(results):
+        assert np.linalg.norm(res.head_mm - head) < 15.0, (k, res.head_mm - head)
+    assert state.agreed_frame < 0
+
+
 def test_whole_faces_off_the_usual_areas_of_a_merged_face_are_not_held(settings, rig) -> None:
     # Hard 1618: the hand lies on the face in both views in the first agreed frames, so the
     # usual areas and the agreed head are the merged blob's; then the hand leaves. Both whole
