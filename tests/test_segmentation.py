@@ -31,6 +31,7 @@ from armcap_cli.silhouettes import SilhouetteReader
 
 SAMPLE = Path(__file__).resolve().parent.parent / "sample_sessions" / "s1"
 SKIN_BGR = (112, 142, 203)   # r 0.44, g 0.31
+SHIRT_BGR = (120, 80, 50)
 WALL_BGR = (180, 175, 170)   # grey
 
 
@@ -284,6 +285,18 @@ def _seen_px(camera, point_mm, size_mm: float) -> tuple[int, int]:
     return tuple(int(round(size_mm * f / z)) for f in (camera.K[0, 0], camera.K[1, 1]))
 
 
+def _sleeve_over_face(image, camera, head_mm, offset: float, *, side: int = 1,
+                      half_height_px: int = 25) -> None:
+    """Draw a sleeve, 40 px wide in the shirt's colour, over the face's right (`side` 1) or left
+    (-1) side, from `offset` of the face's seen half-width (40 mm) off its centre outwards."""
+    import cv2
+
+    u, v = camera.project(np.asarray(head_mm, float)[None])[0]
+    x = int(round(u + side * offset * _seen_px(camera, head_mm, 40.0)[0]))
+    cv2.rectangle(image, (x, int(v) - half_height_px), (x + side * 40, int(v) + half_height_px),
+                  SHIRT_BGR, -1)
+
+
 def _segment_person(rig, settings, head_mm, hand_mm, frames: int, dress):
     """Segment `frames` frames of `_person_frames` (the face 40 mm across, as each view sees
     it) at downsample 4, `dress(k, images)` drawing on frame k's images first: the results
@@ -314,11 +327,11 @@ def _person_frames(rig, settings, head_mm, hand_mm, *, faces=(True, True), face_
         img = _image(480, 640)
         torso = foreground.body_part_mask(head_mm, settings.subject, camera, (640, 480),
                                             "torso")
-        img[torso] = (120, 80, 50)
+        img[torso] = SHIRT_BGR
         face_px = (18, 18) if face_mm is None else _seen_px(camera, head_mm, face_mm)
         for X, seen, axes in ((head_mm, faces[c], face_px), (hand_mm, True, (18, 18))):
             u, v = camera.project(np.asarray(X, float)[None])[0]
-            colour = SKIN_BGR if seen else (120, 80, 50)   # hidden: the sleeve is over it
+            colour = SKIN_BGR if seen else SHIRT_BGR   # hidden: the sleeve is over it
             cv2.ellipse(img, (int(round(u)), int(round(v))), axes, 0, 0, 360, colour, -1)
         frames.append(img)
     return tuple(frames)
@@ -364,17 +377,13 @@ def test_the_head_is_held_where_both_faces_are_partly_hidden_soon_after_the_star
     # lend its ray, and they do not match each other; each blob's centre moves away from the
     # arm by a different amount, and the pair's depth with them (the head drifted 150 mm in 20
     # frames; 37 mm here). The head is held at the last agreed head.
-    import cv2
-
     head = np.array([0.0, -150.0, 1800.0])
     hand = head + [250.0, 250.0, -150.0]
 
     def sleeve(k, images):
         for c, cover in enumerate((0.4, 0.75) if k >= 7 else ()):   # over the face's right
-            camera = rig.camera(segmentation.CAMERAS[c])
-            u, v = camera.project(head[None])[0]
-            x = int(round(u + (1.0 - cover) * _seen_px(camera, head, 40.0)[0]))
-            cv2.rectangle(images[c], (x, int(v) - 20), (x + 40, int(v) + 20), (120, 80, 50), -1)
+            _sleeve_over_face(images[c], rig.camera(segmentation.CAMERAS[c]), head, 1.0 - cover,
+                              half_height_px=20)
 
     results, state = _segment_person(rig, settings, head, hand, 10, sleeve)
     for k, res in enumerate(results):
@@ -392,17 +401,11 @@ def test_a_face_the_arm_hides_a_side_of_before_the_views_ever_agree_keeps_its_ce
     # of its own in both views, so neither face has taken it in: the smaller face is the hidden
     # one, on the side towards the hand, and its centre lies the whole view's offset from the
     # free edge beyond that edge. The same mirrored: the hand and the sleeve on the left.
-    import cv2
-
     head = np.array([0.0, -150.0, 1800.0])
     hand = head + [side * 250.0, -250.0, -150.0]    # raised, beside the face in both images
 
     def sleeve(k, images):
-        camera = rig.camera("right")
-        u, v = camera.project(head[None])[0]
-        x = int(round(u + side * 0.45 * _seen_px(camera, head, 40.0)[0]))
-        cv2.rectangle(images[1], (x, int(v) - 25), (x + side * 40, int(v) + 25), (120, 80, 50),
-                      -1)
+        _sleeve_over_face(images[1], rig.camera("right"), head, 0.45, side=side)
 
     results, state = _segment_person(rig, settings, head, hand, 6, sleeve)
     for k, res in enumerate(results):
@@ -427,10 +430,7 @@ def test_a_hand_that_joins_both_faces_before_the_views_ever_agree_leaves_the_hea
         return head + [250.0, -250.0, -150.0] if k < 4 else on_face
 
     def dress(k, images):
-        camera = rig.camera("right")
-        u, v = camera.project(head[None])[0]
-        x = int(round(u + 0.45 * _seen_px(camera, head, 40.0)[0]))
-        cv2.rectangle(images[1], (x, int(v) - 25), (x + 40, int(v) + 25), (120, 80, 50), -1)
+        _sleeve_over_face(images[1], rig.camera("right"), head, 0.45)
         for c, cam in enumerate(segmentation.CAMERAS if k >= 4 else ()):
             cam_ = rig.camera(cam)
             uv = cam_.project(on_face[None])[0]
@@ -515,7 +515,7 @@ def test_the_face_is_followed_beyond_its_cells_and_the_hand_is_not(settings, rig
         camera = rig.camera(cam)
         img = _image(480, 640)
         torso = foreground.body_part_mask(head, settings.subject, camera, (640, 480), "torso")
-        img[torso] = (120, 80, 50)
+        img[torso] = SHIRT_BGR
         shape = []
         for X in (head, hand):
             u, v = (int(round(t)) for t in camera.project(X[None])[0])
