@@ -114,7 +114,7 @@ class SegmentSettings:
     skin: SkinSettings = _spec("a mapping")
     head: BlobShape = _spec("a mapping")
     hand: BlobShape = _spec("a mapping")
-    hand_centre: Literal["outline", "centroid"] = _spec("a hand-centre method")
+    hand_centre: Literal["outline", "centroid", "coverage"] = _spec("a hand-centre method")
     body_template: bool = _spec("true or false")
     body_change_threshold: float = _positive("difference in grey levels")
     head_view_check: bool = _spec("true or false")

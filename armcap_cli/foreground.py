@@ -34,10 +34,12 @@ def brightness_gain(frame_bgr: np.ndarray, background_bgr: np.ndarray, *, step: 
     return gain
 
 
-def background_difference(frame_bgr: np.ndarray, background_bgr: np.ndarray) -> np.ndarray:
+def background_difference(frame_bgr: np.ndarray, background_bgr: np.ndarray, *,
+                          gain: np.ndarray | None = None) -> np.ndarray:
     """(H, W) float32 max over channels of |frame - gain * background|, grey levels, after the
-    global brightness gain is undone."""
-    gain = brightness_gain(frame_bgr, background_bgr).astype(np.float32)
+    global brightness gain (`brightness_gain`, unless given) is undone."""
+    gain = np.asarray(brightness_gain(frame_bgr, background_bgr) if gain is None else gain,
+                      np.float32)
     diff = np.abs(frame_bgr.astype(np.float32) - background_bgr.astype(np.float32) * gain)
     return diff.max(axis=-1)
 

@@ -32,6 +32,7 @@ from armcap_cli.body_template import (
     template_changes,
 )
 from armcap_cli.config import SegmentSettings, SkinSettings, Subject
+from armcap_cli.edge_coverage import coverage_centroid
 from armcap_cli.face_memory import (
     FaceShape,
     area_ratio,
@@ -53,6 +54,7 @@ from armcap_cli.foreground import (
     background_difference,
     body_area_mask,
     body_part_mask,
+    brightness_gain,
     foreground_mask,
 )
 from armcap_cli.rig import CAMERAS, StereoRig
@@ -587,8 +589,9 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     """
     seg = settings
     size = rig.image_size_px
-    diffs = tuple(background_difference(f, b.bgr)
-                  for f, b in zip(frames_bgr, backgrounds, strict=True))
+    gains = tuple(brightness_gain(f, b.bgr) for f, b in zip(frames_bgr, backgrounds, strict=True))
+    diffs = tuple(background_difference(f, b.bgr, gain=g)
+                  for f, b, g in zip(frames_bgr, backgrounds, gains, strict=True))
     fg = tuple(foreground_mask(f, b.bgr, threshold=seg.background_threshold,
                                closing_kernel_px=seg.closing_kernel_px, difference=d)
                for f, b, d in zip(frames_bgr, backgrounds, diffs, strict=True))
@@ -670,6 +673,9 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         if hand_part and seg.hand_centre == "outline":
             fit = hand_outline_centre(hand_part.xs, hand_part.ys, fg[c])
             d_uv = d_uv if fit is None else fit
+        elif hand_part and hand_part.xs.size and seg.hand_centre == "coverage":
+            d_uv = coverage_centroid(hand_part.xs, hand_part.ys, frames_bgr[c],
+                                     backgrounds[c].bgr, gains[c], fg[c])
         views.append(ViewResult(h_uv, h_area, d_uv, d_area, head_idx[c], hand_idx[c]))
     for k, idx in ((0, head_idx), (1, hand_idx)):
         if min(idx) < 0:

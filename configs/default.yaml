@@ -60,7 +60,7 @@ segment:
     max_area_px: 15000
     max_elongation: 6.0          # a hand seen edge-on: ~190 mm long, ~30 mm thick (3.5 lost such hands)
     min_fill: 0.35
-  hand_centre: centroid          # centroid: centre of mass; outline: ellipse fitted to the hand blob's own edge (not the sleeve's, not the border)
+  hand_centre: coverage          # coverage: centre of mass, each edge pixel weighed by its share of skin against the empty room; centroid: centre of mass; outline: ellipse fitted to the hand blob's own edge (not the sleeve's, not the border)
   body_template: true            # learn how the head/torso area looks (median of recent frames, moving with the head); what differs from it is arm in front of the body
   body_change_threshold: 10      # grey levels a pixel must differ from every template pixel of its 3x3 neighbourhood (noise is ~3)
   head_view_check: true          # a face whose two views' areas disagree, one of them off its own recent median, takes its centre in that view from the other view's ray at the last agreed head

@@ -1080,6 +1080,48 @@ def _ellipse(h: int, w: int, centre, axes, angle_deg: float = 0.0) -> np.ndarray
     return img.astype(bool)
 
 
+@pytest.mark.parametrize("hand_centre, max_mm", [("coverage", 3.0), ("centroid", None)])
+def test_a_poster_behind_the_hand_in_one_view_does_not_move_it_in_depth(settings, rig,
+                                                                       hand_centre, max_mm
+                                                                       ) -> None:
+    # A hand held out sideways, its tip beside a red poster that only the left camera sees
+    # behind it: the tip's mixed pixels there are skin-coloured, along the grey wall they are
+    # not. The centre of mass moves towards the poster in the left view only, which is depth;
+    # weighing the edge by its share of skin (`coverage`) does not move it.
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [520.0, 120.0, 60.0]
+    seg = replace(settings.segment, downsample=4, hand_centre=hand_centre)
+    rooms, frames = [], []
+    for c, cam in enumerate(segmentation.CAMERAS):
+        camera = rig.camera(cam)
+        frame = _person_frames(rig, settings, head, hand + [0.0, 0.0, 1e6])[c]
+        room = _image(480, 640)
+        u, v = camera.project(hand[None])[0]
+        if c == 0:
+            for img in (room, frame):
+                cv2.rectangle(img, (int(u) + 14, int(v) - 60), (int(u) + 90, int(v) + 60),
+                              (70, 75, 190), -1)
+        axes = _seen_px(camera, hand, 80.0)[0], _seen_px(camera, hand, 40.0)[1]
+        cv2.ellipse(frame, (int(round(u * 16)), int(round(v * 16))), (axes[0] * 16, axes[1] * 16),
+                    0, 0, 360, SKIN_BGR, -1, cv2.LINE_AA, 4)
+        blur = [cv2.GaussianBlur(img, (0, 0), 0.8) for img in (room, frame)]
+        rooms.append(blur[0])
+        frames.append(blur[1])
+    backgrounds = segmentation.prepare_backgrounds(tuple(rooms), seg)
+    state = segmentation.SegmentState()
+    for k in range(3):
+        res, state = segmentation.segment_frame(k, tuple(frames), backgrounds, rig, state,
+                                                settings=seg, subject=settings.subject)
+    assert res.views[0].hand_blob >= 0 and res.views[1].hand_blob >= 0
+    error = float(np.linalg.norm(res.hand_mm - hand))
+    if max_mm is None:
+        assert error > 8.0       # the binary blob's centre (11 mm): the test tells them apart
+    else:
+        assert error < max_mm
+
+
 def test_hand_centre_comes_from_its_own_outline_not_the_sleeve_or_the_wrist() -> None:
     h, w, centre = 120, 160, (80, 60)
     hand = _ellipse(h, w, centre, (30, 12), 10.0)
