@@ -433,8 +433,10 @@ def _whole_hand(blobs: SkinBlobs, index: int, history: tuple[float, ...],
                 foreground: np.ndarray, seg: SegmentSettings) -> bool:
     """Is blob `index` a whole hand: are its skin pixels of the usual area, or its outline
     (`hand_outline`, the edge against the face left out)? Pixels, not coarse cells: the cells
-    of a hand cut from the face along its edge are partly filled."""
-    part = measure_part(blobs, index, min_relative_intensity=seg.skin.min_relative_intensity)
+    of a hand cut from the face along its edge are partly filled; followed as a hand's part is,
+    so that its area is that of the history's."""
+    part = measure_part(blobs, index, min_relative_intensity=seg.skin.min_relative_intensity,
+                        follow_thick=True)
     if _usual_area(part.area_px, history):
         return True
     fit = hand_outline(part.xs, part.ys, foreground)
@@ -657,9 +659,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     views, head_px, hand_px = [], [], []
     rel = seg.skin.min_relative_intensity
     # Each chosen blob's pixels, gathered once: (head, hand) per view, None where not chosen.
-    parts = [tuple(measure_part(b[c], idx[c], min_relative_intensity=rel, follow=follow)
+    parts = [tuple(measure_part(b[c], idx[c], min_relative_intensity=rel, follow=is_head,
+                                follow_thick=not is_head)
                    if idx[c] >= 0 else None
-                   for b, idx, follow in ((blobs, head_idx, True), (hand_blobs, hand_idx, False)))
+                   for b, idx, is_head in ((blobs, head_idx, True), (hand_blobs, hand_idx, False)))
              for c in range(2)]
     for c in range(2):
         head_part, hand_part = parts[c]

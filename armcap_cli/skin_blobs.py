@@ -138,12 +138,12 @@ class BlobPart:
 
 
 def measure_part(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0,
-                 follow: bool = False) -> BlobPart:
+                 follow: bool = False, follow_thick: bool = False) -> BlobPart:
     """The pixels of blob `index` in its window, gathered once, with their centre of mass, area
-    and extent; without any (all too dark), the coarse blob's centroid, area and box. `follow`:
-    see `blob_pixels`."""
+    and extent; without any (all too dark), the coarse blob's centroid, area and box. `follow`,
+    `follow_thick`: see `blob_pixels`."""
     xs, ys = blob_pixels(blobs, index, min_relative_intensity=min_relative_intensity,
-                         follow=follow)
+                         follow=follow, follow_thick=follow_thick)
     if ys.size == 0:
         x0, y0, x1, y1 = blobs.bboxes_px[index]
         return BlobPart(xs, ys, blobs.centroids_px[index].copy(), float(blobs.areas_px[index]),
@@ -298,6 +298,15 @@ _REACH_CELLS = 2
 _REACH_MAX_CHROMA = 0.02
 
 
+def _as_thick_as(own: np.ndarray, skin: np.ndarray, min_px: int) -> np.ndarray:
+    """(h, w) bool: the part of `skin` that a disc of half the largest inscribed radius of
+    `own` (h, w) bool, and `min_px` across at least, fits in (an opening)."""
+    radius = float(cv2.distanceTransform(own.astype(np.uint8), cv2.DIST_L2, 3).max())
+    k = max(min_px, 2 * int(round(0.5 * radius)) + 1)
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    return cv2.morphologyEx(skin.astype(np.uint8), cv2.MORPH_OPEN, disc).astype(bool)
+
+
 def _same_colour(blobs: SkinBlobs, own: np.ndarray, far: np.ndarray,
                  origin: tuple[int, int]) -> np.ndarray:
     """(h, w) bool over the window at `origin` (x, y): the pieces of `far` (4-connected) whose
@@ -320,7 +329,8 @@ def _same_colour(blobs: SkinBlobs, own: np.ndarray, far: np.ndarray,
 
 
 def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0,
-                follow: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                follow: bool = False, follow_thick: bool = False
+                ) -> tuple[np.ndarray, np.ndarray]:
     """Full-resolution skin pixels (xs, ys) (N,) int64 of blob `index` in its window.
 
     The window takes the skin pixels of the blob's cells and of the empty cells around them
@@ -334,17 +344,22 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
     fist in the coarse blob: the forearm below, two cells wide, does not survive the opening,
     or fills none of its cells by half when edge-on. Its skin is followed (4-connected) for
     `_REACH_CELLS` more cells, where it is thicker than half a cell (see below) and of the
-    blob's colour (`_same_colour`: a sleeve's skin-coloured stripe is not). A hand inside the
-    image is not: what joins it there is as often a shirt's skin-coloured stripe, as thick as a
-    forearm, that the opening cut off. A face is (`follow`): what joins it beyond its cells is
-    its own, a corner or a chin the opening took (easy 1101's head sat 0.5 px off in one view,
-    19 mm in depth, without them).
+    blob's colour (`_same_colour`: a sleeve's skin-coloured stripe is not). A face is followed
+    the same way (`follow`): what joins it beyond its cells is its own, a corner or a chin the
+    opening took (easy 1101's head sat 0.5 px off in one view, 19 mm in depth, without them).
+    A hand inside the image (`follow_thick`) is followed only through skin at least half as
+    thick as its own (a disc of half its largest inscribed radius fits, partly over its ring):
+    what joins it there is as often a shirt's skin-coloured stripe, thinner than the hand,
+    that the opening cut off; a hand seen edge-on, two or three cells thick, loses its tapered
+    ends to the opening, and they are as thick as that (easy 1607's right view kept 5 of its
+    cells, 57 % of the hand).
     """
     f = blobs.downsample
     h, w = blobs.mask.shape
     hc, wc = blobs.labels.shape
     x0, y0, x1, y1 = (int(v) for v in blobs.bboxes_px[index])
-    followed = follow or x0 <= 0 or y0 <= 0 or x1 >= w or y1 >= h
+    cut = x0 <= 0 or y0 <= 0 or x1 >= w or y1 >= h
+    followed = follow or follow_thick or cut
     pad = 1 + _REACH_CELLS if followed else 1
     cx0, cy0 = max(x0 // f - pad, 0), max(y0 // f - pad, 0)
     cx1, cy1 = min(-(-x1 // f) + pad, wc), min(-(-y1 // f) + pad, hc)
@@ -363,11 +378,16 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
     if followed and sel.any():
         reach = cv2.dilate(own, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8)).astype(bool) \
             & (lab == 0) & ~ring
-        # Only skin thicker than half a cell, which a cell would keep had it fallen within one:
-        # not the 1-2 px skin-coloured rims that JPEG and antialiasing leave along a sleeve.
-        k = f // 2 + 1
-        far = cv2.morphologyEx((full(reach) & skin).astype(np.uint8), cv2.MORPH_OPEN,
-                               np.ones((k, k), np.uint8)).astype(bool)
+        if follow_thick and not (follow or cut):
+            far = _as_thick_as(full(own > 0) & skin, full(reach | ring) & skin,
+                               f // 2 + 1) & full(reach)
+        else:
+            # Only skin thicker than half a cell, which a cell would keep had it fallen within
+            # one: not the 1-2 px skin-coloured rims that JPEG and antialiasing leave along a
+            # sleeve.
+            k = f // 2 + 1
+            far = cv2.morphologyEx((full(reach) & skin).astype(np.uint8), cv2.MORPH_OPEN,
+                                   np.ones((k, k), np.uint8)).astype(bool)
         n, comp = cv2.connectedComponents((sel | far).astype(np.uint8), connectivity=4)
         touches = np.zeros(n, bool)
         touches[np.unique(comp[sel])] = True

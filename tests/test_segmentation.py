@@ -537,6 +537,43 @@ def test_the_face_is_followed_beyond_its_cells_and_the_hand_is_not(settings, rig
         assert res.views[c].hand_area_px < hand_shape.sum() - 6 * 5
 
 
+def test_a_thin_hands_tapered_ends_the_grid_drops_are_followed(settings, rig) -> None:
+    # A hand seen edge-on, 24 px thick and 96 px long, held out beside the body: at downsample 8
+    # its cells towards either end are less than half skin and the grid's opening keeps only
+    # its middle. Its ends are as thick as half the hand, so following the blob's skin brings
+    # them back and the centre is the hand's; without them it moves to wherever the grid cut.
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [420.0, 160.0, -80.0]
+    seg = settings.segment
+    bg = _image(480, 640)
+    backgrounds = segmentation.prepare_backgrounds((bg, bg), seg)
+    frames, shapes = [], []
+    for cam in segmentation.CAMERAS:
+        camera = rig.camera(cam)
+        img = _image(480, 640)
+        img[foreground.body_part_mask(head, settings.subject, camera, (640, 480), "torso")] = \
+            SHIRT_BGR
+        cv2.circle(img, tuple(int(round(t)) for t in camera.project(head[None])[0]), 18,
+                   SKIN_BGR, -1)
+        u, v = camera.project(hand[None])[0]
+        mask = np.zeros((480, 640), np.uint8)
+        # Off the grid: the cut falls at a different place along the hand in each view.
+        cv2.ellipse(mask, (int(round(u)) + 3, int(round(v)) + 5), (48, 12), 4.0, 0, 360, 1, -1)
+        img[mask > 0] = SKIN_BGR
+        frames.append(img)
+        shapes.append(mask > 0)
+    res, _ = segmentation.segment_frame(0, tuple(frames), backgrounds, rig,
+                                        segmentation.SegmentState(), settings=seg,
+                                        subject=settings.subject)
+    for c in range(2):
+        ys, xs = np.nonzero(shapes[c])
+        assert res.views[c].hand_blob >= 0
+        assert res.views[c].hand_area_px > 0.97 * xs.size
+        assert res.views[c].hand_px == pytest.approx([xs.mean(), ys.mean()], abs=0.3)
+
+
 def _learnt_face(rig, settings, head, rng):
     """Per camera an image of a shaded face with eyes at `head` on the grey room, its head
     point's pixel and the face's mask, and the body templates that have learnt it."""
