@@ -497,25 +497,39 @@ def test_a_face_merged_with_the_hand_in_one_view_is_not_taken_for_the_hand(setti
     assert all(res.views[1].hand_blob >= 0 for res in results[13:])
 
 
-def test_the_face_is_followed_beyond_its_cells_and_the_hand_is_not(settings, rig) -> None:
+def _shirted_room(camera, head_mm, settings) -> np.ndarray:
+    """The grey room with a shirt where the body model puts the torso, as `camera` sees it."""
+    img = _image(480, 640)
+    img[foreground.body_part_mask(head_mm, settings.subject, camera, (640, 480), "torso")] = \
+        SHIRT_BGR
+    return img
+
+
+def _segment_first_frame(frames, rig, settings) -> segmentation.FrameSegmentation:
+    """`segment_frame` on frame 0 of a session with the plain grey room as its background."""
+    bg = _image(480, 640)
+    backgrounds = segmentation.prepare_backgrounds((bg, bg), settings.segment)
+    res, _ = segmentation.segment_frame(0, tuple(frames), backgrounds, rig,
+                                        segmentation.SegmentState(), settings=settings.segment,
+                                        subject=settings.subject)
+    return res
+
+
+def test_the_face_is_followed_beyond_its_cells_and_the_hand_not_into_a_strip(settings, rig
+                                                                              ) -> None:
     # A face and a hand, each with a 6 px strip of its skin 22 px long below it: too thin for
     # the coarse grid (the opening drops it), so past the blob's ring of empty cells only
     # following the blob's skin brings it in. A face's pixels beyond its cells are its own (a
     # corner or a chin the opening took: easy 1101's head was 19 mm off without them); what
-    # joins a hand there is as often a shirt's skin-coloured stripe.
+    # joins a hand there is as often a shirt's skin-coloured stripe, thinner than the hand.
     import cv2
 
     head = np.array([0.0, -150.0, 1800.0])
     hand = head + [250.0, 150.0, -100.0]
-    seg = settings.segment
-    bg = _image(480, 640)
-    backgrounds = segmentation.prepare_backgrounds((bg, bg), seg)
     frames, shapes = [], []
     for cam in segmentation.CAMERAS:
         camera = rig.camera(cam)
-        img = _image(480, 640)
-        torso = foreground.body_part_mask(head, settings.subject, camera, (640, 480), "torso")
-        img[torso] = SHIRT_BGR
+        img = _shirted_room(camera, head, settings)
         shape = []
         for X in (head, hand):
             u, v = (int(round(t)) for t in camera.project(X[None])[0])
@@ -526,9 +540,7 @@ def test_the_face_is_followed_beyond_its_cells_and_the_hand_is_not(settings, rig
             shape.append(mask > 0)
         frames.append(img)
         shapes.append(shape)
-    res, _ = segmentation.segment_frame(0, tuple(frames), backgrounds, rig,
-                                        segmentation.SegmentState(), settings=seg,
-                                        subject=settings.subject)
+    res = _segment_first_frame(frames, rig, settings)
     for c in range(2):
         face, hand_shape = shapes[c]
         ys, xs = np.nonzero(face)
@@ -546,15 +558,10 @@ def test_a_thin_hands_tapered_ends_the_grid_drops_are_followed(settings, rig) ->
 
     head = np.array([0.0, -150.0, 1800.0])
     hand = head + [420.0, 160.0, -80.0]
-    seg = settings.segment
-    bg = _image(480, 640)
-    backgrounds = segmentation.prepare_backgrounds((bg, bg), seg)
     frames, shapes = [], []
     for cam in segmentation.CAMERAS:
         camera = rig.camera(cam)
-        img = _image(480, 640)
-        img[foreground.body_part_mask(head, settings.subject, camera, (640, 480), "torso")] = \
-            SHIRT_BGR
+        img = _shirted_room(camera, head, settings)
         cv2.circle(img, tuple(int(round(t)) for t in camera.project(head[None])[0]), 18,
                    SKIN_BGR, -1)
         u, v = camera.project(hand[None])[0]
@@ -564,9 +571,7 @@ def test_a_thin_hands_tapered_ends_the_grid_drops_are_followed(settings, rig) ->
         img[mask > 0] = SKIN_BGR
         frames.append(img)
         shapes.append(mask > 0)
-    res, _ = segmentation.segment_frame(0, tuple(frames), backgrounds, rig,
-                                        segmentation.SegmentState(), settings=seg,
-                                        subject=settings.subject)
+    res = _segment_first_frame(frames, rig, settings)
     for c in range(2):
         ys, xs = np.nonzero(shapes[c])
         assert res.views[c].hand_blob >= 0
