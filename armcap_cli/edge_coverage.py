@@ -22,6 +22,9 @@ import numpy as np
 
 # Pixels within this many px of the binary blob's outline, inside or out, are weighed.
 _BAND_PX = 2
+# The square window (px) both of the skin's local colour (inner pixels around a band pixel) and
+# of the guard against other foreground: it reaches just past the band on either side.
+_WINDOW_PX = 4 * _BAND_PX + 3
 # Skin and room must differ by this much (grey levels, Euclidean over B, G, R) for a share to
 # mean anything.
 _MIN_CONTRAST = 30.0
@@ -51,10 +54,10 @@ def coverage_weights(mask: np.ndarray, frame_bgr: np.ndarray, room_bgr: np.ndarr
     if foreground is not None:
         other = (foreground & ~grown).astype(np.uint8)
         # The band reaches `_BAND_PX` inside the blob; `other` starts `_BAND_PX` + 1 outside.
-        band &= ~cv2.dilate(other, np.ones((4 * _BAND_PX + 3,) * 2, np.uint8)).astype(bool)
+        band &= ~cv2.dilate(other, np.ones((_WINDOW_PX, _WINDOW_PX), np.uint8)).astype(bool)
     image = frame_bgr.astype(np.float32)
     room = room_bgr.astype(np.float32)
-    win = (4 * _BAND_PX + 3,) * 2
+    win = (_WINDOW_PX, _WINDOW_PX)
     count = cv2.blur(inner.astype(np.float32), win)
     skin = cv2.blur(image * inner[..., None], win) / np.maximum(count, 1e-6)[..., None]
     weights = mask.astype(np.float64)
@@ -95,5 +98,5 @@ def coverage_centroid(xs: np.ndarray, ys: np.ndarray, frame_bgr: np.ndarray,
     total = weights.sum()
     if total <= 0:
         return np.array([xs.mean(), ys.mean()], np.float64)
-    gy, gx = np.mgrid[y0:y1, x0:x1]
-    return np.array([(weights * gx).sum(), (weights * gy).sum()]) / total
+    return np.array([weights.sum(axis=0) @ np.arange(x0, x1),
+                     weights.sum(axis=1) @ np.arange(y0, y1)]) / total
