@@ -140,20 +140,20 @@ def body_cylinders(head_mm: np.ndarray, subject: Subject) -> list[tuple[np.ndarr
 
 
 def arm_collides(shoulder_mm: np.ndarray, elbow_mm: np.ndarray, hand_mm: np.ndarray,
-                 head_mm: np.ndarray, subject: Subject, *, step_mm: float,
-                 skip_shoulder_mm: float = 0.0) -> np.ndarray:
+                 head_mm: np.ndarray, subject: Subject, *, step_mm: float) -> np.ndarray:
     """Collision constraint: does any sampled point of either arm line lie in torso or head? (...,)
 
-    The lines run S->E and E->H (the paper's equation 12). The first `skip_shoulder_mm` of the
-    upper arm is not tested: the shoulder sits at the torso's edge by construction.
+    The lines run S->E and E->H (the paper's equation 12). The shoulder sits at the torso's edge
+    by construction, but measured lengths are approximate and a body that leans or turns moves
+    its shoulder against an upright torso: a cylinder that holds the shoulder is shrunk to pass
+    through it, so only a point deeper in than the shoulder collides, and not every pose at once.
     """
     S = np.asarray(shoulder_mm, float)
     E = np.asarray(elbow_mm, float)
     H = np.asarray(hand_mm, float)
     n_upper = max(2, int(np.ceil(subject.upper_arm_mm / step_mm)) + 1)
     n_fore = max(2, int(np.ceil(subject.forearm_mm / step_mm)) + 1)
-    t0 = min(skip_shoulder_mm / subject.upper_arm_mm, 1.0)
-    t_up = np.linspace(t0, 1.0, n_upper)
+    t_up = np.linspace(0.0, 1.0, n_upper)[1:]  # the shoulder itself is on the body
     t_fo = np.linspace(0.0, 1.0, n_fore)
     pts = np.concatenate([
         S[..., None, :] + t_up[:, None] * (E - S)[..., None, :],
@@ -162,6 +162,16 @@ def arm_collides(shoulder_mm: np.ndarray, elbow_mm: np.ndarray, hand_mm: np.ndar
     hit = np.zeros(pts.shape[:-1], dtype=bool)
     for centre, cyl in body_cylinders(head_mm, subject):
         # Not in place: a batch of heads may broadcast against a single arm (or the reverse).
-        hit = hit | inside_cylinder(pts, np.asarray(centre)[..., None, :], cyl.radii_mm,
-                                    cyl.height_mm)
+        depth = _cylinder_depth(pts, np.asarray(centre)[..., None, :], cyl)
+        shoulder = _cylinder_depth(S, centre, cyl)
+        hit = hit | (depth < np.minimum(shoulder, 1.0)[..., None])
     return hit.any(axis=-1)
+
+
+def _cylinder_depth(points_mm: np.ndarray, centre_mm: np.ndarray, cyl: Cylinder) -> np.ndarray:
+    """Where points (..., 3) sit in an upright elliptic cylinder: the elliptic radius, 0 on the
+    axis and 1 on the wall, and infinite above or below it."""
+    d = np.asarray(points_mm, float) - np.asarray(centre_mm, float)
+    rx, rz = cyl.radii_mm
+    r = np.hypot(d[..., 0] / rx, d[..., 2] / rz)
+    return np.where(np.abs(d[..., 1]) <= cyl.height_mm / 2.0, r, np.inf)

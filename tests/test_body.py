@@ -287,13 +287,29 @@ def test_arm_collides_hand_made_cases(settings):
     assert dict(zip(cases, got.tolist(), strict=True)) == {k: c[2] for k, c in cases.items()}
 
 
-def test_arm_collides_skips_the_shoulder_and_broadcasts_heads(settings):
+def test_arm_collides_a_torso_holding_the_shoulder_only_where_deeper_than_it(settings):
+    """A shoulder measured 40 mm into the torso (a leaning body, a generous torso radius) must not
+    make every pose collide: the arm straight out is free, the arm swung in across it is not."""
     sub = settings.subject
     head = np.array([0.0, 0.0, 2000.0])
     S = head + np.array(sub.shoulder_from_head_mm) - [40.0, 0.0, 0.0]  # shoulder inside torso
+    (torso_c, torso), _ = body.body_cylinders(head, sub)
+    assert body.inside_cylinder(S, torso_c, torso.radii_mm, torso.height_mm)
     E, H = S + [290.0, 0, 0], S + [650.0, 0, 0]
-    assert body.arm_collides(S, E, H, head, sub, step_mm=10.0)
-    assert not body.arm_collides(S, E, H, head, sub, step_mm=10.0, skip_shoulder_mm=50.0)
+    assert not body.arm_collides(S, E, H, head, sub, step_mm=10.0)
+    E_in = S + [0.0, 290.0, 0.0]
+    assert body.arm_collides(S, E_in, E_in + [-150.0, 0, 60.0], head, sub, step_mm=10.0)
+    assert body.arm_collides(S, S + [-290.0, 0, 0], S + [-650.0, 0, 0], head, sub, step_mm=10.0)
+    # Forward and down grazes the shrunk wall from inside the measured one: still free.
+    E_fwd = S + [0.0, 200.0, -210.0]
+    assert not body.arm_collides(S, E_fwd, E_fwd + [0.0, 0.0, -360.0], head, sub, step_mm=10.0)
+
+
+def test_arm_collides_broadcasts_heads(settings):
+    sub = settings.subject
+    head = np.array([0.0, 0.0, 2000.0])
+    S = head + np.array(sub.shoulder_from_head_mm)
+    E, H = S + [-290.0, 0, 0], S + [-650.0, 0, 0]  # through the torso
     heads = np.array([head, head + [0.0, 0.0, 5000.0]])  # the second body is far behind
     np.testing.assert_array_equal(
         body.arm_collides(S, E, H, heads, sub, step_mm=10.0), [True, False])
