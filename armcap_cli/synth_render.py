@@ -318,9 +318,23 @@ def face_mask(scene: Scene, k: int, camera: str, rays: CameraRays) -> np.ndarray
 
 
 def unoccluded_hand_px(scene: Scene, k: int, camera: str, rays: CameraRays) -> int:
-    """Pixels the left hand would cover in this camera with nothing in front of it."""
-    frame = _Frame(rays.dirs.shape[0])
+    """Pixels the left hand would cover in this camera with nothing in front of it and no image
+    edge to cut it: a hand half out of the frame is half visible, not wholly."""
+    cam = scene.rig.camera(camera)
     _, E, H = scene.arm_world(k)
     f = (H - E) / np.linalg.norm(H - E)
-    _draw_hand(scene, rays, frame, camera, H, _hand_frame(f, scene.hand_roll_rad[k]), HAND)
-    return int(np.count_nonzero(frame.label == HAND))
+    R_hand = _hand_frame(f, scene.hand_roll_rad[k])
+    radii = scene.body.hand_radii
+    uv = cam.project(_box_corners(H, np.asarray(radii), R_hand))
+    w, h = rays.image_size_px
+    lo, hi = np.floor(uv.min(axis=0)) - 3, np.ceil(uv.max(axis=0)) + 3
+    if not np.all(np.isfinite(uv)) or np.any(hi - lo > 4 * np.array([w, h])):
+        # Behind the camera or wildly distorted: count what the image itself holds.
+        frame = _Frame(rays.dirs.shape[0])
+        _draw_hand(scene, rays, frame, camera, H, R_hand, HAND)
+        return int(np.count_nonzero(frame.label == HAND))
+    u, v = np.meshgrid(np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1))
+    xy = geometry.undistort_pixels(np.stack([u, v], axis=-1).reshape(-1, 2), cam.K, cam.dist)
+    dirs = np.column_stack([xy, np.ones(len(xy))]) @ cam.R_cam_from_world
+    hit = raycast.hit_ellipsoid(cam.centre_world_mm, dirs, H, radii, R_hand)
+    return int(np.count_nonzero(np.isfinite(hit.t)))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from armcap_cli import body, config, motion, synth_scene, synth_writer
+from armcap_cli import body, config, motion, synth_render, synth_scene, synth_writer
 from armcap_cli.rig import read_rig
 from armcap_cli.session import frame_source, open_session, pair_by_name, read_image
 
@@ -228,3 +229,31 @@ def test_hand_seen_by_both_cameras_in_the_sample() -> None:
     _, vis = _read_csv(SAMPLE / "truth" / "visibility.csv")
     seen = (vis[:, 3] > 0.5) & (vis[:, 4] > 0.5)
     assert seen.mean() >= 0.95
+
+
+def _rays_and_in_frame_hand_px(scene: synth_scene.Scene, k: int) -> tuple[object, int]:
+    rays = synth_render.camera_rays(scene, "left")
+    frame = synth_render._Frame(rays.dirs.shape[0])
+    _, E, H = scene.arm_world(k)
+    R_hand = synth_render._hand_frame((H - E) / np.linalg.norm(H - E), scene.hand_roll_rad[k])
+    synth_render._draw_hand(scene, rays, frame, "left", H, R_hand, synth_render.HAND)
+    return rays, int(np.count_nonzero(frame.label == synth_render.HAND))
+
+
+def test_a_hand_half_out_of_the_frame_counts_as_half_visible() -> None:
+    # The visibility truth divides by what the hand would cover on a sensor without edges: a hand
+    # cut by the image border is not wholly visible just because nothing stands in front of it.
+    scene = synth_scene.draw_scene(22, 3, "standard", n_views=1, n_out_of_frame=0)
+    pinhole = dataclasses.replace(scene.rig, dist_left=np.zeros(5), dist_right=np.zeros(5))
+    scene = dataclasses.replace(scene, rig=pinhole)
+    rays, whole = _rays_and_in_frame_hand_px(scene, 0)
+    assert whole > 500
+    assert synth_render.unoccluded_hand_px(scene, 0, "left", rays) == whole
+    # Move the sensor (not the hand) by whole pixels so the hand's centre lands on the left edge.
+    u = scene.rig.camera("left").project(scene.arm_world(0)[2][None])[0, 0]
+    K = scene.rig.K_left.copy()
+    K[0, 2] -= np.round(u)
+    edged = dataclasses.replace(scene, rig=dataclasses.replace(pinhole, K_left=K))
+    rays, in_frame = _rays_and_in_frame_hand_px(edged, 0)
+    assert 0.35 * whole < in_frame < 0.65 * whole
+    assert synth_render.unoccluded_hand_px(edged, 0, "left", rays) == whole
