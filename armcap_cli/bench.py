@@ -33,9 +33,9 @@ STAGE_CODE = {
     "triangulate": "from armcap_cli import pipeline\n"
                    "pipeline.run_triangulate(S, out=O, quiet=True)",
     "track": "from armcap_cli import pipeline\n"
-             "r = pipeline.resolve_config(pipeline.open_session(S), config_file=None, "
-             "overrides=())\n"
-             "pipeline._track_stage(O, r, quiet=True)",
+             "s = pipeline.open_session(S)\n"
+             "r = pipeline.resolve_config(s, config_file=None, overrides=())\n"
+             "pipeline._track_stage(O, r, s, quiet=True)",
     "pipeline": "from armcap_cli import pipeline\n"
                 "pipeline.track_session(S, out=O, force=True, quiet=True)",
 }

@@ -324,8 +324,10 @@ def run_synth(out: Path, *, seed: int, frames: int, variant: str, image_format: 
 # ---------------------------------------------------------------------------- track
 
 
-def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, *, quiet: bool) -> str:
-    """The tracker over every frame of points3d.csv: trajectory.csv, similarity/, track_log.csv."""
+def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Session, *,
+                 quiet: bool) -> str:
+    """The tracker over every frame of points3d.csv: trajectory.csv, similarity/, track_log.csv.
+    The frames themselves are read (streamed) only for the stereo cue (`track.photo_weight`)."""
     import csv
     from collections import Counter
 
@@ -344,18 +346,21 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, *, quiet: b
     alphas = tracking.alpha_grid(s.track.alpha_step_rad)
     curves = SimilarityWriter(out_dir / "similarity", len(points), alphas)
     counts: Counter[str] = Counter()
+    frames_source = frame_source(session) if tracking.uses_photo(s.track) else None
+
     def observations():
         for i in range(len(points)):
             frame = int(points.frames[i])
+            grey = None if frames_source is None else frames_source.read(frame).grey()
             yield (frame, frame / s.fps, points.head_mm[i], points.hand_mm[i],
-                   {c: silhouettes.mask(frame, c) for c in cams})
+                   {c: silhouettes.mask(frame, c) for c in cams}, grey)
 
     def causal():
         history = tracking.History()
-        for frame, t, head, hand, masks in progress(observations(), total=len(points),
-                                                    desc="track", quiet=quiet):
+        for frame, t, head, hand, masks, grey in progress(observations(), total=len(points),
+                                                          desc="track", quiet=quiet):
             result, curve, history = tracking.track_frame(frame, t, head, hand, masks, rig,
-                                                          s.subject, s.track, history)
+                                                          s.subject, s.track, history, grey=grey)
             yield result, curve
 
     def sequence():
@@ -364,8 +369,8 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, *, quiet: b
         from armcap_cli import smoothing
 
         frames = [tracking.frame_candidate_layers(frame, t, head, hand, masks, rig, s.subject,
-                                                  s.track)
-                  for frame, t, head, hand, masks in progress(
+                                                  s.track, grey=grey)
+                  for frame, t, head, hand, masks, grey in progress(
                       observations(), total=len(points), desc="track", quiet=quiet)]
         choices, reasons = smoothing.smooth(frames, s.track)
         for layers, ch, r in zip(frames, choices, reasons, strict=True):
@@ -413,6 +418,7 @@ def track_session(session_path: Path, *, out: Path | None = None, force: bool = 
                   overrides: Iterable[str] = (), quiet: bool = False) -> str:
     """Run calibrate, segment, triangulate where stale or missing, then track one session."""
     from armcap_cli import manifest
+    from armcap_cli.tracking import uses_photo
 
     session = open_session(session_path)
     resolved = resolve_config(session, config_file=config_file, overrides=overrides)
@@ -437,10 +443,11 @@ def track_session(session_path: Path, *, out: Path | None = None, force: bool = 
     lines.append(_stage(out_dir, "triangulate", key, [out_dir / "points3d.csv"], force,
                         lambda: run_triangulate(session.root, **kw)))
     key = manifest.stage_key([out_dir / "points3d.csv", seg / "silhouettes.bin",
-                              calibration_yaml],
+                              calibration_yaml] +
+                             ([session.frames_dir] if uses_photo(resolved.settings.track) else []),
                              resolved.section("fps", "subject", "triangulate", "track"), root=root)
     track_line = _stage(out_dir, "track", key, [out_dir / "trajectory.csv"], force,
-                        lambda: _track_stage(out_dir, resolved, quiet=quiet))
+                        lambda: _track_stage(out_dir, resolved, session, quiet=quiet))
     write_config_used(out_dir, resolved)
     lines.append(track_line or f"tracked: up to date -> {out_dir / 'trajectory.csv'}")
     if evaluate:
@@ -658,6 +665,7 @@ def run_plot(session_path: Path, *, frames: Iterable[int] | None = None,
     alpha_deg, _, reasons = read_similarity(out_dir / "similarity")
     alpha_rad = np.radians(alpha_deg)
     silhouettes = SilhouetteReader(out_dir / "segment" / "silhouettes.bin")
+    frames_source = frame_source(session) if plots.tracking.uses_photo(s.track) else None
     sub, widths = s.subject, tuple(widths_px)
     lengths = dict(upper_arm_mm=sub.upper_arm_mm, forearm_mm=sub.forearm_mm)
     truth_rows = {} if truth is None else {int(f): i for i, f in enumerate(truth.frame)}
@@ -665,7 +673,9 @@ def run_plot(session_path: Path, *, frames: Iterable[int] | None = None,
         i = rows[f]
         S, H = traj.shoulder_mm[i], traj.hand_mm[i]
         masks = {c: silhouettes.mask(f, c) for c in ("left", "right")}
-        curves = plots.similarity_curves(S, H, alpha_rad, masks, rig, sub, s.track, widths)
+        grey = frames_source.read(f).grey() if frames_source is not None else None
+        curves = plots.similarity_curves(S, H, alpha_rad, masks, rig, sub, s.track, widths,
+                                         grey)
         t = truth_rows.get(f)
         true_alpha = (float("nan") if t is None else
                       plots.alpha_of(truth.elbow_mm[t], S, H, **lengths))

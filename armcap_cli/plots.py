@@ -8,6 +8,7 @@ matplotlib figures and `save_figure` writes one atomically.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -52,11 +53,13 @@ def save_figure(fig, path: Path, *, dpi: int = 110) -> Path:
 
 def similarity_curves(shoulder_mm: np.ndarray, hand_mm: np.ndarray, alpha_rad: np.ndarray,
                       silhouettes: dict[str, np.ndarray], rig: StereoRig, subject: Subject,
-                      settings: TrackSettings, widths_px: tuple[int, ...]) -> dict[int, np.ndarray]:
-    """Equation 13 over the whole circle for each arm width: {width: (A,) in [0, 1]}.
+                      settings: TrackSettings, widths_px: tuple[int, ...],
+                      grey: dict[str, np.ndarray] | None = None) -> dict[int, np.ndarray]:
+    """The tracker's objective over the whole circle for each arm width: {width: (A,)}.
 
-    Scored the way `tracking.track_frame` scores (same silhouette values, cameras and samples),
-    but at every alpha, legal or not; the width of `settings` reproduces the stored curve.
+    Scored the way `tracking.track_frame` scores (`tracking.pose_scores`: the same silhouette
+    values, cameras, samples and, with the frame's `grey` images, stereo cue), but at every
+    alpha, legal or not; the width of `settings` reproduces the stored curve.
     Returns {} when the frame has no circle.
     """
     circle = tracking.elbow_circle(shoulder_mm, hand_mm, upper_arm_mm=subject.upper_arm_mm,
@@ -64,21 +67,11 @@ def similarity_curves(shoulder_mm: np.ndarray, hand_mm: np.ndarray, alpha_rad: n
     if circle is None:
         return {}
     elbows = tracking.circle_points(circle, alpha_rad)
-    samples = tracking.arm_samples(shoulder_mm, elbows, hand_mm, settings.samples_per_segment)
-    cams = ("left", "right") if settings.cameras == "both" else (settings.cameras,)
-    totals = {w: np.zeros(len(alpha_rad)) for w in widths_px}
-    for cam in cams:
-        camera = rig.camera(cam)
-        depth_mm = float(camera.depth_mm(np.asarray(hand_mm, float)))
-        soft = (settings.arm_radius_mm * camera.K[0, 0] / max(depth_mm, 1.0)
-                if settings.match == "soft" else 0.0)
-        values = tracking.silhouette_values(silhouettes[cam],
-                                            body_value=settings.body_region_value,
-                                            soft_radius_px=soft)
-        points = camera.project(samples)
-        for w in widths_px:
-            totals[w] += tracking.silhouette_similarity(points, values, width_px=w)
-    return {w: t / len(cams) for w, t in totals.items()}
+    values = tracking.match_values_by_camera(silhouettes, np.asarray(hand_mm, float), rig,
+                                             settings)
+    return {w: tracking.pose_scores(shoulder_mm, elbows, hand_mm, values, rig,
+                                    replace(settings, arm_width_px=w), grey)
+            for w in widths_px}
 
 
 def alpha_of(elbow_mm: np.ndarray, shoulder_mm: np.ndarray, hand_mm: np.ndarray, *,

@@ -151,6 +151,11 @@ class FramePair:
     left_bgr: np.ndarray   # (H, W, 3) uint8
     right_bgr: np.ndarray  # (H, W, 3) uint8
 
+    def grey(self) -> dict[str, np.ndarray]:
+        """{"left", "right": (H, W) float32} grey levels, for correlating the two views."""
+        return {c: cv2.cvtColor(im, cv2.COLOR_BGR2GRAY).astype(np.float32)
+                for c, im in (("left", self.left_bgr), ("right", self.right_bgr))}
+
 
 @dataclass(frozen=True)
 class FrameSource:

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from armcap_cli import body, geometry
+from armcap_cli import body, geometry, photo_consistency
 from armcap_cli.config import Subject, TrackSettings
 from armcap_cli.rig import CAMERAS, StereoRig
 
@@ -355,12 +355,13 @@ class Candidates:
 
 def frame_candidates(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndarray,
                      silhouettes: dict[str, np.ndarray], rig: StereoRig, subject: Subject,
-                     settings: TrackSettings) -> Candidates:
+                     settings: TrackSettings, *, grey: dict[str, np.ndarray] | None = None
+                     ) -> Candidates:
     """Elbow circle, Table 1 and collision constraints, and equation 13 for every legal alpha;
     near full reach, of the circle whose best match is best (see `frame_candidate_layers`)."""
     best = None
     for cand in frame_candidate_layers(frame, time_s, head_mm, hand_mm, silhouettes, rig,
-                                       subject, settings):
+                                       subject, settings, grey=grey):
         if best is None or _better(cand, best, settings):
             best = cand
     return best
@@ -381,7 +382,8 @@ SLIDE_SCALE_MM = 20.0
 
 def frame_candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndarray,
                            silhouettes: dict[str, np.ndarray], rig: StereoRig, subject: Subject,
-                           settings: TrackSettings) -> list[Candidates]:
+                           settings: TrackSettings, *, grey: dict[str, np.ndarray] | None = None
+                           ) -> list[Candidates]:
     """The candidates of one frame: one circle, or near full reach one per hand slide.
 
     Near full reach the circle's radius changes fast with |SH|: a centimetre of hand depth error
@@ -397,6 +399,8 @@ def frame_candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_
     silhouettes : {"left"|"right": (H, W) uint8}
         Arm silhouettes (0 background, 1 arm, 2 head/torso area, 3 arm in front of it) of the
         cameras to match in.
+    grey : {"left", "right": (H, W) float32} or None
+        The frame's grey images, for the stereo cue (`track.photo_weight`); None leaves it out.
     """
     alphas = alpha_grid(settings.alpha_step_rad)
     n_alpha = len(alphas)
@@ -426,7 +430,7 @@ def frame_candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_
     for slide in slides:
         h = hand + (shoulder - hand) * (slide / sh) if slide != 0 else hand
         cand = _circle_candidates(frame, time_s, head, shoulder, h, values, rig, subject,
-                                  settings, alphas)
+                                  settings, alphas, grey)
         if slide > 0:
             if cand.status != OK:
                 continue
@@ -505,6 +509,11 @@ def _better(a: Candidates, b: Candidates, settings: TrackSettings) -> bool:
         float(np.nanmax(b.score)) - slide_cost(b.slide_residual_mm, settings) + 0.01
 
 
+def uses_photo(settings: TrackSettings) -> bool:
+    """Is the stereo cue on? It needs both views (`track.cameras` both) and a weight."""
+    return settings.photo_weight > 0 and settings.cameras == "both"
+
+
 def match_values_by_camera(silhouettes: dict[str, np.ndarray], hand_mm: np.ndarray,
                            rig: StereoRig, settings: TrackSettings) -> dict[str, np.ndarray]:
     """Per camera matched (`track.cameras`), the per-pixel match values of its silhouette; the
@@ -523,8 +532,8 @@ def match_values_by_camera(silhouettes: dict[str, np.ndarray], hand_mm: np.ndarr
 
 def _circle_candidates(frame: int, time_s: float, head: np.ndarray, shoulder: np.ndarray,
                        hand: np.ndarray, match_values: dict[str, np.ndarray], rig: StereoRig,
-                       subject: Subject, settings: TrackSettings, alphas: np.ndarray
-                       ) -> Candidates:
+                       subject: Subject, settings: TrackSettings, alphas: np.ndarray,
+                       grey: dict[str, np.ndarray] | None) -> Candidates:
     """`frame_candidates` for one shoulder and hand point, matched against `match_values`
     (`match_values_by_camera`, computed once for all the layers of a frame)."""
     n_alpha = len(alphas)
@@ -550,15 +559,32 @@ def _circle_candidates(frame: int, time_s: float, head: np.ndarray, shoulder: np
     if not legal.any():
         return failed(NO_LEGAL_POSE, "no alpha passes the kinematic and collision constraints",
                       reason, circle)
-    samples = arm_samples(shoulder, elbows[legal], hand, settings.samples_per_segment)
-    total = np.zeros(int(legal.sum()))
+    score = no_score.copy()
+    score[legal] = pose_scores(shoulder, elbows[legal], hand, match_values, rig, settings, grey)
+    return Candidates(frame, time_s, OK, "stretched" if circle.stretched else "", head, shoulder,
+                      hand, circle, alphas, reason, score)
+
+
+def pose_scores(shoulder_mm: np.ndarray, elbows_mm: np.ndarray, hand_mm: np.ndarray,
+                match_values: dict[str, np.ndarray], rig: StereoRig, settings: TrackSettings,
+                grey: dict[str, np.ndarray] | None = None) -> np.ndarray:
+    """The objective of each candidate elbow (A,): equation 13 averaged over the matched cameras,
+    plus `track.photo_weight` times the stereo correlation of the arm's front surface when the
+    frame's grey images are given (`uses_photo`)."""
+    samples = arm_samples(shoulder_mm, elbows_mm, hand_mm, settings.samples_per_segment)
+    total = np.zeros(len(samples))
     for cam, values in match_values.items():
         total += silhouette_similarity(rig.camera(cam).project(samples), values,
                                        width_px=settings.arm_width_px)
-    score = no_score.copy()
-    score[legal] = total / len(match_values)
-    return Candidates(frame, time_s, OK, "stretched" if circle.stretched else "", head, shoulder,
-                      hand, circle, alphas, reason, score)
+    total /= len(match_values)
+    if uses_photo(settings) and grey is not None:
+        # Half as many samples: neighbouring patches overlap by more than half anyway.
+        total += settings.photo_weight * photo_consistency.arm_photo_consistency(
+            np.stack(np.broadcast_arrays(shoulder_mm, elbows_mm, hand_mm), axis=1), grey, rig,
+            n_per_segment=max(2, settings.samples_per_segment // 2),
+            radius_mm=settings.arm_radius_mm, half_px=settings.photo_patch_px,
+            min_contrast=settings.photo_min_contrast, skip_ends=(1, 2))
+    return total
 
 
 def result_for(c: Candidates, index: int | None, offset: float = 0.0, *,
@@ -585,7 +611,8 @@ def prior_penalty(alphas: np.ndarray, previous_alpha_rad: float, weight: float) 
 
 def track_frame(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndarray,
                 silhouettes: dict[str, np.ndarray], rig: StereoRig, subject: Subject,
-                settings: TrackSettings, history: History) -> tuple[FrameResult, Curve, History]:
+                settings: TrackSettings, history: History, *,
+                grey: dict[str, np.ndarray] | None = None) -> tuple[FrameResult, Curve, History]:
     """Estimate the arm pose of one frame from its candidates and the earlier estimates.
 
     The causal tracker (`track.peak` exhaustive or slope): velocity and acceleration limits
@@ -595,7 +622,8 @@ def track_frame(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndar
     -------
     The frame's result, its similarity curve, and the history for the next frame.
     """
-    cand = frame_candidates(frame, time_s, head_mm, hand_mm, silhouettes, rig, subject, settings)
+    cand = frame_candidates(frame, time_s, head_mm, hand_mm, silhouettes, rig, subject, settings,
+                            grey=grey)
     history = history.usable(time_s)
     if cand.status != OK:
         return result_for(cand, None), Curve(cand.score, cand.reason, cand.circle), history

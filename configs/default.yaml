@@ -106,3 +106,6 @@ track:
   prior_weight: 0.2              # weak pull of the objective towards the previous frame's alpha (0 = none)
   reach_slack_mm: 40             # within this of full reach, also try the hand slid up to this far towards the shoulder (hand depth noise); the best match wins; a hand cut by the image border in both views is also slid up to this far away from it (0 = off)
   slide_cost: 0.03               # similarity a hand slide of 20 mm costs (grows with its square): the measured hand is a measurement
+  photo_weight: 0.2              # stereo cue: similarity added per unit of stereo correlation of the arm's front surface, -1..1 (0 = off: the paper's silhouette alone; needs cameras: both)
+  photo_patch_px: 5              # half-size of the square patches correlated, px (5: 11 x 11)
+  photo_min_contrast: 3.0        # grey-level standard deviation below which a patch is too flat to correlate

@@ -3,6 +3,7 @@ tracker's own curve, and the errors a user can act on (no matplotlib, bad --fram
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -59,21 +60,32 @@ def test_plot_without_ground_truth_skips_the_error_figure(tmp_path: Path, rig: S
     assert sum(n.startswith("similarity_") for n in names) == 2   # the default two frames
 
 
-def test_width_1_curve_is_the_trackers_stored_curve(rig: StereoRig, settings) -> None:
-    """An independent path to equation 13 agrees with `track_frame` wherever it scored."""
+@pytest.mark.parametrize("photo_weight", [0.0, 0.3])
+def test_width_1_curve_is_the_trackers_stored_curve(rig: StereoRig, settings, photo_weight
+                                                    ) -> None:
+    """An independent path to equation 13 agrees with `track_frame` wherever it scored, with
+    the stereo cue too (any texture will do: both paths must add the same correlation)."""
     from tracked_artefacts import true_poses
 
     joints, _ = true_poses(3, settings)
     j = joints[1]
     masks = {c: arm_mask(rig, c, j) for c in ("left", "right")}
+    noise = np.random.default_rng(5).normal(120.0, 40.0, (2, 480, 640)).astype(np.float32)
+    grey = {"left": cv2.blur(noise[0], (5, 5)), "right": cv2.blur(noise[1], (5, 5))}
+    track = dataclasses.replace(settings.track, photo_weight=photo_weight)
     _, curve, _ = tracking.track_frame(1, 0.0, j[0], j[3], masks, rig, settings.subject,
-                                       settings.track, tracking.History())
-    alphas = tracking.alpha_grid(settings.track.alpha_step_rad)
+                                       track, tracking.History(), grey=grey)
+    alphas = tracking.alpha_grid(track.alpha_step_rad)
     curves = plots.similarity_curves(j[1], j[3], alphas, masks, rig, settings.subject,
-                                     settings.track, (1, 3, 5))
+                                     track, (1, 3, 5), grey)
     scored = np.isfinite(curve.similarity)
     assert scored.sum() > 20
     assert np.allclose(curves[1][scored], curve.similarity[scored], atol=1e-5)
+    silhouette_only = plots.similarity_curves(j[1], j[3], alphas, masks, rig, settings.subject,
+                                              track, (1,))[1]
+    assert np.allclose(silhouette_only, curves[1]) == (photo_weight == 0)
+    if photo_weight:
+        return
     # wider arms sharpen the curve but keep its peak close (the paper's figure 5)
     peaks = [np.degrees(alphas[np.argmax(curves[w])]) for w in (1, 3, 5)]
     assert max(peaks) - min(peaks) <= 20

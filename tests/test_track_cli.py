@@ -55,6 +55,19 @@ def test_second_run_is_up_to_date_and_a_track_setting_reruns_only_track(tracked:
     assert "triangulated" in text and "tracked: " in text and "segmented" not in text
 
 
+def test_the_stereo_cue_off_reruns_only_track_and_changes_the_poses(tracked: Path) -> None:
+    before = read_csv_trajectory(tracked / "armcap" / "trajectory.csv")
+    off = ["track.photo_weight=0"]
+    text = pipeline.track_session(tracked, quiet=True, overrides=off)
+    assert text.startswith("tracked: ") and "segmented" not in text
+    after = read_csv_trajectory(tracked / "armcap" / "trajectory.csv")
+    assert after.status == before.status
+    moved = np.abs(after.alpha_rad - before.alpha_rad)
+    assert np.nanmax(moved) > np.radians(1.0)
+    text = pipeline.track_session(tracked, quiet=True, overrides=off)
+    assert text.splitlines() == [f"tracked: up to date -> {tracked / 'armcap' / 'trajectory.csv'}"]
+
+
 def test_force_redoes_every_stage(tracked: Path) -> None:
     text = pipeline.track_session(tracked, quiet=True, force=True)
     for word in ("calibrated", "segmented", "triangulated", "tracked"):
