@@ -178,6 +178,7 @@ class TrackSettings:
     photo_weight: float = _spec("a weight in [0, 1]", 0.0, 1.0)
     photo_patch_px: int = _spec("a whole number in [1, 15]", 1, 15)
     photo_min_contrast: float = _spec("a grey-level spread >= 0", 0.0, None)
+    photo_behind_mm: float = _spec("a length in mm >= 0", 0.0, None)
 
 
 @dataclass(frozen=True)

@@ -97,14 +97,18 @@ def patch_ncc(grey_left: np.ndarray, grey_right: np.ndarray, uv_left_px: np.ndar
 
 def arm_photo_consistency(joints_mm: np.ndarray, grey: dict[str, np.ndarray], rig: StereoRig,
                           *, n_per_segment: int, radius_mm: float, half_px: int,
-                          min_contrast: float, skip_ends: tuple[int, int] = (0, 0)
-                          ) -> np.ndarray:
+                          min_contrast: float, skip_ends: tuple[int, int] = (0, 0),
+                          behind_mm: float = 0.0) -> np.ndarray:
     """Mean stereo correlation along each candidate arm (A,), 0 where nothing is textured.
 
     `joints_mm` (A, 3, 3) are shoulder, elbow and hand of each candidate; each segment is
     sampled at `n_per_segment` points (as equation 12's lines are). The first and last
     `skip_ends` samples are left out (the shoulder is hidden in the torso's outline, the hand's
     skin has no texture to match), and so are points the arm itself hides from either camera.
+
+    With `behind_mm` > 0 each point counts its correlation less the (positive) correlation
+    `behind_mm` farther along the line of sight: broad stripes on a shirt correlate at any depth
+    near the shirt, and an arm put in front of it must beat the shirt itself to score.
     """
     left, right = rig.camera("left"), rig.camera("right")
     viewpoint = 0.5 * (left.centre_world_mm + right.centre_world_mm)
@@ -119,6 +123,12 @@ def arm_photo_consistency(joints_mm: np.ndarray, grey: dict[str, np.ndarray], ri
                                np.concatenate(direction, axis=1)[:, keep], radius_mm, viewpoint)
     ncc, usable = patch_ncc(grey["left"], grey["right"], left.project(pts), right.project(pts),
                             half_px=half_px, min_contrast=min_contrast)
+    if behind_mm > 0:
+        back = pts + behind_mm * _unit(pts - viewpoint)
+        ncc_back, usable_back = patch_ncc(grey["left"], grey["right"], left.project(back),
+                                          right.project(back), half_px=half_px,
+                                          min_contrast=min_contrast)
+        ncc = ncc - np.where(usable_back, np.maximum(ncc_back, 0.0), 0.0)
     for cam in (left, right):
         usable &= ~hidden_by_the_arm(pts, cam.centre_world_mm, joints_mm, radius_mm)
     return np.where(usable, ncc, 0.0).sum(axis=1) / np.maximum(usable.sum(axis=1), 1)

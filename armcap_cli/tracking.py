@@ -583,7 +583,8 @@ def pose_scores(shoulder_mm: np.ndarray, elbows_mm: np.ndarray, hand_mm: np.ndar
             np.stack(np.broadcast_arrays(shoulder_mm, elbows_mm, hand_mm), axis=1), grey, rig,
             n_per_segment=max(2, settings.samples_per_segment // 2),
             radius_mm=settings.arm_radius_mm, half_px=settings.photo_patch_px,
-            min_contrast=settings.photo_min_contrast, skip_ends=(1, 2))
+            min_contrast=settings.photo_min_contrast, skip_ends=(1, 2),
+            behind_mm=settings.photo_behind_mm)
     return total
 
 

@@ -109,3 +109,4 @@ track:
   photo_weight: 0.2              # stereo cue: similarity added per unit of stereo correlation of the arm's front surface, -1..1 (0 = off: the paper's silhouette alone; needs cameras: both)
   photo_patch_px: 5              # half-size of the square patches correlated, px (5: 11 x 11)
   photo_min_contrast: 3.0        # grey-level standard deviation below which a patch is too flat to correlate
+  photo_behind_mm: 100           # each point's correlation less that this far behind it along the line of sight (a shirt's broad stripes correlate near any depth; 0 = off)
