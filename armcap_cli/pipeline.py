@@ -681,7 +681,9 @@ def run_plot(session_path: Path, *, frames: Iterable[int] | None = None,
                       plots.alpha_of(truth.elbow_mm[t], S, H, **lengths))
         fig = plots.similarity_figure(alpha_rad, curves, np.asarray(reasons[i]), frame=f,
                                       status=traj.status[i], chosen_alpha_rad=traj.alpha_rad[i],
-                                      true_alpha_rad=true_alpha)
+                                      true_alpha_rad=true_alpha,
+                                      photo_weight=s.track.photo_weight
+                                      if frames_source is not None else 0.0)
         written.append(plots.save_figure(fig, folder / f"similarity_{f:04d}.png"))
     skipped = "" if truth is not None else " (no ground_truth.csv: no errors.png)"
     return f"plots: {len(written)} figures{skipped} -> {folder}/ (" + \

@@ -168,7 +168,7 @@ def errors_figure(trajectory: Trajectory, truth: Trajectory, *, fps: float):
 
 def similarity_figure(alpha_rad: np.ndarray, curves: dict[int, np.ndarray], reason: np.ndarray,
                       *, frame: int, status: str, chosen_alpha_rad: float,
-                      true_alpha_rad: float = float("nan")):
+                      true_alpha_rad: float = float("nan"), photo_weight: float = 0.0):
     """Similarity over alpha for each arm width, legal arc shaded, rejected alphas by reason.
 
     Like the paper's figure 5, the curves are bold only where the constraints keep the alpha.
@@ -185,6 +185,11 @@ def similarity_figure(alpha_rad: np.ndarray, curves: dict[int, np.ndarray], reas
     def place(alpha: float) -> float:
         return float(np.degrees(body.wrap_angle(alpha - np.radians(centre))) + centre)
 
+    # With the stereo cue the objective leaves [0, 1]: the axis follows it, the marks below it.
+    values = np.concatenate([np.asarray(c, float).ravel() for c in curves.values()] or [[0.0]])
+    values = values[np.isfinite(values)]
+    low = min(-0.06, float(values.min(initial=0.0)) - 0.06)
+    high = max(1.02, float(values.max(initial=0.0)) + 0.02)
     fig, ax = plt.subplots(figsize=(8, 4.5), layout="constrained")
     for k, (a, b) in enumerate(_runs(legal)):
         ax.axvspan(a_deg[a], a_deg[b - 1], color="tab:green", alpha=0.15, lw=0,
@@ -192,7 +197,7 @@ def similarity_figure(alpha_rad: np.ndarray, curves: dict[int, np.ndarray], reas
     for code, colour in REASON_COLOURS.items():
         hit = reason == code
         if hit.any():
-            ax.plot(a_deg[hit], np.full(hit.sum(), -0.03), "|", color=colour, ms=8,
+            ax.plot(a_deg[hit], np.full(hit.sum(), low + 0.03), "|", color=colour, ms=8,
                     label=f"rejected: {tracking.REASONS[code]}")
     styles = (("tab:blue", "-"), ("tab:purple", "--"), ("tab:brown", ":"), ("tab:olive", "-."))
     for (width, curve), (colour, ls) in zip(sorted(curves.items()), styles * 4, strict=False):
@@ -205,11 +210,12 @@ def similarity_figure(alpha_rad: np.ndarray, curves: dict[int, np.ndarray], reas
     if np.isfinite(true_alpha_rad):
         ax.axvline(place(true_alpha_rad), color="k", lw=1.2, ls="--", label="ground truth")
     ax.set_xlim(centre - 180, centre + 180)
-    ax.set_ylim(-0.06, 1.02)
+    ax.set_ylim(low, high)
     ticks = np.arange(centre - 180, centre + 181, 45)
     ax.set_xticks(ticks, [f"{np.degrees(body.wrap_angle(np.radians(t))):.0f}" for t in ticks])
     ax.set_xlabel("alpha (deg; 0 = highest elbow)")
-    ax.set_ylabel("similarity (eq. 13)")
+    ax.set_ylabel("similarity (eq. 13)" if photo_weight == 0 else
+                  f"similarity (eq. 13 + {photo_weight:g} x stereo correlation)")
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", fontsize=8, ncol=2)
     ax.set_title(f"Frame {frame} ({status}): similarity over the elbow circle")
