@@ -505,6 +505,18 @@ def _shirted_room(camera, head_mm, settings) -> np.ndarray:
     return img
 
 
+def _painted_rooms(rig, head_mm, settings, paint) -> tuple[list[np.ndarray], list]:
+    """Per camera the shirted room with `paint(image, camera)` drawn into it, and what `paint`
+    returned (the shapes it drew)."""
+    frames, drawn = [], []
+    for cam in segmentation.CAMERAS:
+        camera = rig.camera(cam)
+        img = _shirted_room(camera, head_mm, settings)
+        drawn.append(paint(img, camera))
+        frames.append(img)
+    return frames, drawn
+
+
 def _segment_first_frame(frames, rig, settings) -> segmentation.FrameSegmentation:
     """`segment_frame` on frame 0 of a session with the plain grey room as its background."""
     bg = _image(480, 640)
@@ -526,10 +538,8 @@ def test_the_face_is_followed_beyond_its_cells_and_the_hand_not_into_a_strip(set
 
     head = np.array([0.0, -150.0, 1800.0])
     hand = head + [250.0, 150.0, -100.0]
-    frames, shapes = [], []
-    for cam in segmentation.CAMERAS:
-        camera = rig.camera(cam)
-        img = _shirted_room(camera, head, settings)
+
+    def paint(img, camera):
         shape = []
         for X in (head, hand):
             u, v = (int(round(t)) for t in camera.project(X[None])[0])
@@ -538,8 +548,9 @@ def test_the_face_is_followed_beyond_its_cells_and_the_hand_not_into_a_strip(set
             mask[v + 10:v + 40, u - 3:u + 3] = 1
             img[mask > 0] = SKIN_BGR
             shape.append(mask > 0)
-        frames.append(img)
-        shapes.append(shape)
+        return shape
+
+    frames, shapes = _painted_rooms(rig, head, settings, paint)
     res = _segment_first_frame(frames, rig, settings)
     for c in range(2):
         face, hand_shape = shapes[c]
@@ -558,10 +569,8 @@ def test_a_thin_hands_tapered_ends_the_grid_drops_are_followed(settings, rig) ->
 
     head = np.array([0.0, -150.0, 1800.0])
     hand = head + [420.0, 160.0, -80.0]
-    frames, shapes = [], []
-    for cam in segmentation.CAMERAS:
-        camera = rig.camera(cam)
-        img = _shirted_room(camera, head, settings)
+
+    def paint(img, camera):
         cv2.circle(img, tuple(int(round(t)) for t in camera.project(head[None])[0]), 18,
                    SKIN_BGR, -1)
         u, v = camera.project(hand[None])[0]
@@ -569,8 +578,9 @@ def test_a_thin_hands_tapered_ends_the_grid_drops_are_followed(settings, rig) ->
         # Off the grid: the cut falls at a different place along the hand in each view.
         cv2.ellipse(mask, (int(round(u)) + 3, int(round(v)) + 5), (48, 12), 4.0, 0, 360, 1, -1)
         img[mask > 0] = SKIN_BGR
-        frames.append(img)
-        shapes.append(mask > 0)
+        return mask > 0
+
+    frames, shapes = _painted_rooms(rig, head, settings, paint)
     res = _segment_first_frame(frames, rig, settings)
     for c in range(2):
         ys, xs = np.nonzero(shapes[c])
