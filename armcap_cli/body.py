@@ -124,6 +124,18 @@ def angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.arctan2(cross, dot)
 
 
+def arm_samples(shoulder_mm: np.ndarray, elbows_mm: np.ndarray, hand_mm: np.ndarray,
+                n_per_segment: int) -> np.ndarray:
+    """Points (A, 2n, 3) along S->E and E->H for each candidate elbow (equation 12)."""
+    t = (np.arange(n_per_segment) + 0.5) / n_per_segment
+    S = np.asarray(shoulder_mm, float)
+    H = np.asarray(hand_mm, float)
+    E = np.asarray(elbows_mm, float)[:, None, :]
+    upper = S + t[None, :, None] * (E - S)
+    fore = E + t[None, :, None] * (H - E)
+    return np.concatenate([upper, fore], axis=1)
+
+
 def inside_cylinder(points_mm: np.ndarray, centre_mm: np.ndarray, radii_mm: tuple[float, float],
                     height_mm: float) -> np.ndarray:
     """Which points (..., 3) lie inside an elliptic cylinder with a vertical (camera y) axis."""

@@ -3,13 +3,14 @@
 The silhouette cannot tell an elbow from its mirror image through the plane of the camera and the
 shoulder-hand line, nor place an arm seen against the body. Both views can: points on the real
 sleeve show the same cloth to both cameras, points of a wrong pose land on different things.
-Takes grey images and candidate arm sample points, gives one normalised cross-correlation per pose.
+Takes grey images and candidate arms (shoulder, elbow, hand), gives one correlation per pose.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from armcap_cli.body import arm_samples
 from armcap_cli.rig import StereoRig
 
 
@@ -45,8 +46,8 @@ def hidden_by_the_arm(points_mm: np.ndarray, camera_mm: np.ndarray, joints_mm: n
                       radius_mm: float) -> np.ndarray:
     """Which surface points (A, N, 3) a camera at `camera_mm` (3,) cannot see because the arm
     itself, capsules of `radius_mm` about the segments of `joints_mm` (A, J, 3), stands in the
-    way: a forearm pointing at the camera hides its own far end, and a point behind the hand
-    shows the hand, not the sleeve. (A, N) bool."""
+    way: a forearm brought back across the upper arm hides it, and a point behind the hand shows
+    the hand, not the sleeve. (A, N) bool."""
     # The line of sight stops short of the point: the point's own capsule touches it there.
     sight_end = points_mm + 0.3 * radius_mm * _unit(camera_mm - points_mm)
     hidden = np.zeros(points_mm.shape[:-1], dtype=bool)
@@ -112,15 +113,13 @@ def arm_photo_consistency(joints_mm: np.ndarray, grey: dict[str, np.ndarray], ri
     """
     left, right = rig.camera("left"), rig.camera("right")
     viewpoint = 0.5 * (left.centre_world_mm + right.centre_world_mm)
-    t = (np.arange(n_per_segment) + 0.5) / n_per_segment
-    axis, direction = [], []
-    for j in (0, 1):
-        a, b = joints_mm[:, j, None], joints_mm[:, j + 1, None]
-        axis.append(a + t[None, :, None] * (b - a))
-        direction.append(np.broadcast_to(_unit(b - a), axis[-1].shape))
+    S, E, H = joints_mm[:, 0, None], joints_mm[:, 1], joints_mm[:, 2, None]
+    axis = arm_samples(S, E, H, n_per_segment)
+    half = axis[:, :n_per_segment].shape
+    direction = np.concatenate([np.broadcast_to(_unit(E[:, None] - S), half),
+                                np.broadcast_to(_unit(H - E[:, None]), half)], axis=1)
     keep = slice(skip_ends[0], 2 * n_per_segment - skip_ends[1])
-    pts = front_surface_points(np.concatenate(axis, axis=1)[:, keep],
-                               np.concatenate(direction, axis=1)[:, keep], radius_mm, viewpoint)
+    pts = front_surface_points(axis[:, keep], direction[:, keep], radius_mm, viewpoint)
     ncc, usable = patch_ncc(grey["left"], grey["right"], left.project(pts), right.project(pts),
                             half_px=half_px, min_contrast=min_contrast)
     if behind_mm > 0:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from armcap_cli import body, geometry, photo_consistency
+from armcap_cli.body import arm_samples
 from armcap_cli.config import Subject, TrackSettings
 from armcap_cli.rig import CAMERAS, StereoRig
 
@@ -148,18 +149,6 @@ def temporal_reasons(directions: np.ndarray, time_s: float, history: History, *,
 
 
 # ---------------------------------------------------------------------------- matching
-
-
-def arm_samples(shoulder_mm: np.ndarray, elbows_mm: np.ndarray, hand_mm: np.ndarray,
-                n_per_segment: int) -> np.ndarray:
-    """Points (A, 2n, 3) along S->E and E->H for each candidate elbow (equation 12)."""
-    t = (np.arange(n_per_segment) + 0.5) / n_per_segment
-    S = np.asarray(shoulder_mm, float)
-    H = np.asarray(hand_mm, float)
-    E = np.asarray(elbows_mm, float)[:, None, :]
-    upper = S + t[None, :, None] * (E - S)
-    fore = E + t[None, :, None] * (H - E)
-    return np.concatenate([upper, fore], axis=1)
 
 
 def silhouette_values(silhouette: np.ndarray, *, body_value: float, soft_radius_px: float
