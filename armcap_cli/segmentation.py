@@ -71,6 +71,7 @@ from armcap_cli.skin_blobs import (
     hand_outline_centre,
     measure_part,
     shape_fits,
+    split_thin_tails,
 )
 from armcap_cli.skin_colour import (
     balance_gains,
@@ -638,8 +639,13 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         uv = rig.camera(CAMERAS[unseen]).project(np.asarray(head_mm, float)[None])[0]
         not_hand = tuple(blob_at(blobs[c], uv) if c == unseen else head_idx[c]
                          for c in range(2))
-    di, dj = _choose_hand(blobs, hand_win, not_hand, rig, shoulder, seg, subject)
-    hand_blobs = blobs
+    # A shirt's skin-coloured stripe joined to the hand is no part of it.
+    own_blobs = tuple(split_thin_tails(b, np.flatnonzero(
+        (b.areas_px >= seg.hand.min_area_px) & in_window(b, *win)
+        & (np.arange(len(b)) != ex))) for b, win, ex in zip(blobs, hand_win, not_hand,
+                                                             strict=True))
+    di, dj = _choose_hand(own_blobs, hand_win, not_hand, rig, shoulder, seg, subject)
+    hand_blobs, on_face = own_blobs, False
     if min(di, dj) < 0 and seg.hand_on_face and seg.body_template \
             and np.all(np.isfinite(head_mm)):
         off_face = blobs_off_the_face(blobs, frames_bgr, state.agreed_head_mm if settled
@@ -653,7 +659,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                     _whole_hand(b, k, h, f, seg)
                     for b, k, h, f in zip(off_face, (si, sj), state.hand_areas, fg,
                                           strict=True)):
-                hand_blobs, di, dj = off_face, si, sj
+                hand_blobs, di, dj, on_face = off_face, si, sj, True
     hand_idx = (di, dj)
 
     views, head_px, hand_px = [], [], []
@@ -689,7 +695,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             fixed = complete_cut_centre(uv[c], part[c], uv[1 - c], part[1 - c], size)
             views[c] = replace(views[c], **{("head_px", "hand_px")[k]: fixed})
     measured = list(views)   # what the blob predictors follow: the images, not a fix
-    face_held = hand_blobs is not blobs and settled
+    face_held = on_face and settled
     if face_held:
         # The hand was one blob with the face: the blob's centre is not the face's. A head moves
         # little; it is held where the two views last agreed on it.
@@ -702,7 +708,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         head_mm = point_on_ray_near(rig.camera(CAMERAS[seen]), views[seen].head_px, prior)
         views = _head_projected(views, head_mm, rig, (1 - seen,))
     agreed = None
-    apart = hand_blobs is blobs and min(hand_idx) >= 0   # the hand a blob of its own in both
+    apart = not on_face and min(hand_idx) >= 0   # the hand a blob of its own in both
     watch_apart = False
     if seg.head_view_check and min(head_idx) >= 0 and not face_held:
         areas = (views[0].head_area_px, views[1].head_area_px)
@@ -798,7 +804,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             sils.append(np.zeros(fg[c].shape, np.uint8))
         rois.append(roi)
     hand_areas = state.hand_areas
-    if hand_blobs is blobs and min(hand_idx) >= 0:
+    if not on_face and min(hand_idx) >= 0:
         hand_areas = tuple((*h, float(v.hand_area_px))[-_HAND_AREA_HISTORY:]
                            for h, v in zip(state.hand_areas, views, strict=True))
     memory = remember_face(state, agreed, (views[0].head_area_px, views[1].head_area_px),
@@ -819,7 +825,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                         hand_areas=hand_areas, apart=last_apart)
     windows = tuple((head_win[c], hand_win[c]) for c in range(2))
     result = FrameSegmentation((views[0], views[1]), head_mm, hand_mm, (sils[0], sils[1]),
-                               tuple(rois), (blobs[0], blobs[1]), windows)
+                               tuple(rois), (own_blobs[0], own_blobs[1]), windows)
     return result, new_state
 
 

@@ -85,6 +85,23 @@ def find_blobs(mask: np.ndarray, *, downsample: int, min_cell_fill: float = 0.5,
         survived[0] = True  # label 0 is "no skin"
         coarse = opened | ~survived[lab0]
     n, labels, stats = _connected_components(coarse)
+    boxes = np.stack([stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP],
+                      stats[:, cv2.CC_STAT_LEFT] + stats[:, cv2.CC_STAT_WIDTH],
+                      stats[:, cv2.CC_STAT_TOP] + stats[:, cv2.CC_STAT_HEIGHT]], axis=-1)
+    if intensity is None:
+        intensity = np.ones(mask.shape, np.float32) if image_bgr is None \
+            else frame_intensity(image_bgr)
+    if image_bgr is None:
+        image_bgr = np.zeros((0, 0, 3), np.uint8)
+    return _measured(mask, labels, boxes.reshape(n, 4), f,
+                     intensity.astype(np.float32, copy=False), image_bgr)
+
+
+def _measured(mask: np.ndarray, labels: np.ndarray, boxes_cells: np.ndarray, f: int,
+              intensity: np.ndarray, image_bgr: np.ndarray) -> SkinBlobs:
+    """`SkinBlobs` of coarse `labels` (b + 1 = blob b) whose cells span `boxes_cells` (n, 4),
+    measured on the full-resolution mask."""
+    n = len(boxes_cells)
     h, w = mask.shape
     ys, xs = np.nonzero(mask)
     lab = labels[ys // f, xs // f]
@@ -105,19 +122,142 @@ def find_blobs(mask: np.ndarray, *, downsample: int, min_cell_fill: float = 0.5,
         elong = np.sqrt(l1 / l2)
         # A uniform ellipse with semi-axes a, b has moment eigenvalues a^2/4, b^2/4.
         fill = cnt / (4.0 * np.pi * np.sqrt(l1 * l2))
-    x0, y0 = stats[:, cv2.CC_STAT_LEFT] * f, stats[:, cv2.CC_STAT_TOP] * f
-    x1 = np.minimum((stats[:, cv2.CC_STAT_LEFT] + stats[:, cv2.CC_STAT_WIDTH]) * f, w)
-    y1 = np.minimum((stats[:, cv2.CC_STAT_TOP] + stats[:, cv2.CC_STAT_HEIGHT]) * f, h)
+    box = boxes_cells
+    x0, y0 = box[:, 0] * f, box[:, 1] * f
+    x1, y1 = np.minimum(box[:, 2] * f, w), np.minimum(box[:, 3] * f, h)
     empty = cnt == 0
-    if intensity is None:
-        intensity = np.ones(mask.shape, np.float32) if image_bgr is None \
-            else frame_intensity(image_bgr)
-    if image_bgr is None:
-        image_bgr = np.zeros((0, 0, 3), np.uint8)
     return SkinBlobs(mask, labels, f, cnt, np.stack([mx, my], axis=-1).reshape(n, 2),
                      np.stack([x0, y0, x1, y1], axis=-1).astype(np.int64).reshape(n, 4),
                      np.where(empty, np.inf, elong), np.where(empty, 0.0, fill),
-                     intensity.astype(np.float32, copy=False), image_bgr)
+                     intensity, image_bgr)
+
+
+def _cell_sums(px: np.ndarray, cells_shape: tuple[int, int], f: int) -> np.ndarray:
+    """(hc, wc) int: how many of `px` (full resolution, from the cells' corner) each cell holds."""
+    hc, wc = cells_shape
+    padded = np.zeros((hc * f, wc * f), np.int32)
+    padded[: px.shape[0], : px.shape[1]] = px
+    return padded.reshape(hc, f, wc, f).sum(axis=(1, 3))
+
+
+def _box_of(cells: np.ndarray) -> np.ndarray:
+    """(4,) int64 x0, y0, x1, y1 (exclusive) of the True cells of `cells`."""
+    ys, xs = np.nonzero(cells)
+    return np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], np.int64)
+
+
+# `split_thin_tails`: skin thinner than this share of a blob's own largest inscribed radius
+# is a tail when it runs at least `_TAIL_MIN_LENGTH` of those radii, or runs at least one and is
+# not of the rest's colour (`_REACH_MAX_CHROMA`). A shirt's skin-coloured stripe is 0.2-0.25 of
+# a hand's radius and runs the length of the forearm, in pieces where the grid breaks it; an
+# edge-on hand is as thick along its length, and its tapered ends and a real hand's fingers are
+# shorter and of its colour. Bits of the outline shorter than a radius are never tails: their
+# colour is the background's, mixed in (easy 1628 lost 3-10 % of its hands' pixels to them).
+_TAIL_THICKNESS = 0.5
+_TAIL_MIN_LENGTH = 3.0
+
+
+def _thin_tails(skin: np.ndarray, cut_sides: tuple[bool, bool, bool, bool],
+                rg: np.ndarray | None = None, *, keep_root: bool = False) -> np.ndarray:
+    """(h, w) bool: the thin tails of the skin `skin` (h, w) bool (`split_thin_tails`).
+    `cut_sides` (left, top, right, bottom): sides the image border cuts, where the skin is taken
+    to go on (its inscribed radius is not the border's). `rg` (2, h, w): the chromaticity, or
+    None to judge by length alone. `keep_root`: a tail's pixels within a quarter radius of the
+    thick parts are not returned."""
+    # Pinholes are closed first: a hand before a skin-coloured wall is speckled along its edge
+    # (hard 1630), thin to the opening below but no tail.
+    own = cv2.morphologyEx(skin.astype(np.uint8), cv2.MORPH_CLOSE,
+                           cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))).astype(bool)
+    if not own.any():
+        return np.zeros(own.shape, bool)
+    # Beyond a cut side all is skin, beyond the others none: distances are to the skin's edges
+    # inside the image.
+    pad = [max(own.shape) if c else 1 for c in cut_sides]
+    grown = np.zeros((own.shape[0] + pad[1] + pad[3], own.shape[1] + pad[0] + pad[2]), np.uint8)
+    for side, cut in enumerate(cut_sides):
+        if cut:
+            grown[(np.s_[:, :pad[0]], np.s_[:pad[1]], np.s_[:, -pad[2]:],
+                   np.s_[-pad[3]:])[side]] = 1
+    inside = np.s_[pad[1]:pad[1] + own.shape[0], pad[0]:pad[0] + own.shape[1]]
+    grown[inside] = own
+    radius = float(cv2.distanceTransform(grown, cv2.DIST_L2, 3)[inside][own].max())
+    k = 2 * int(round(_TAIL_THICKNESS * radius)) + 1
+    if k < 3:
+        return np.zeros(own.shape, bool)
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    core = cv2.morphologyEx(grown, cv2.MORPH_OPEN, disc)[inside].astype(bool)
+    n, pieces, stats, _ = cv2.connectedComponentsWithStats((own & ~core).astype(np.uint8),
+                                                           connectivity=8)
+    # The rest's colour is that of its largest thick part.
+    m, parts, part_stats, _ = cv2.connectedComponentsWithStats(core.astype(np.uint8),
+                                                               connectivity=8)
+    if m > 2:
+        core = parts == 1 + int(np.argmax(part_stats[1:, cv2.CC_STAT_AREA]))
+    colour = None if rg is None or not core.any() else np.median(rg[:, core], axis=1)
+    tails = np.zeros(n, bool)
+    for p in range(1, n):
+        if stats[p, cv2.CC_STAT_AREA] < k:
+            continue
+        on = pieces == p
+        ys, xs = np.nonzero(on)
+        cov = np.cov(np.stack([xs, ys]).astype(np.float64)) + np.eye(2) / 12.0
+        # A bar of length L has variance L^2 / 12 along itself.
+        length = float(np.sqrt(12.0 * np.linalg.eigvalsh(cov)[-1]))
+        tails[p] = length >= _TAIL_MIN_LENGTH * radius or (
+            colour is not None and length >= radius
+            and np.abs(np.median(rg[:, on], axis=1) - colour).max() > _REACH_MAX_CHROMA)
+    out = tails[pieces] & skin
+    if keep_root:
+        q = 2 * int(round(0.25 * radius)) + 1
+        out &= ~cv2.dilate(core.astype(np.uint8),
+                           cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (q, q))).astype(bool)
+    return out
+
+
+def split_thin_tails(blobs: SkinBlobs, indices) -> SkinBlobs:
+    """`blobs` with the long thin tails of each blob in `indices` made blobs of their own.
+
+    A shirt's skin-coloured stripe along the sleeve joins the hand where the grid is fine (at
+    downsample 4 and 1 it is two or more cells wide and survives the opening): the joined blob
+    is too long for a hand, or its centre and extent lie up the sleeve (easy 1634, 80 % of the
+    hands at downsample 4). A tail is skin thinner than half the blob's largest inscribed radius
+    (the opening with a disc of that radius removes it) that runs at least three such radii, or
+    at least one and differs from the rest in chromaticity by more than `_REACH_MAX_CHROMA`.
+    The coarse cells
+    holding more of a tail's pixels than of the rest go to new blobs, one per 8-connected group.
+    Blob indices are kept; the tails come after them.
+    """
+    f = blobs.downsample
+    h, w = blobs.mask.shape
+    labels = blobs.labels.copy()
+    boxes = [np.array([x0 // f, y0 // f, -(-x1 // f), -(-y1 // f)])
+             for x0, y0, x1, y1 in blobs.bboxes_px]
+    changed = False
+    for i in indices:
+        cx0, cy0, cx1, cy1 = (int(v) for v in boxes[i])
+        x0, y0, x1, y1 = cx0 * f, cy0 * f, min(cx1 * f, w), min(cy1 * f, h)
+        cells = labels[cy0:cy1, cx0:cx1] == i + 1
+        full = np.repeat(np.repeat(cells, f, axis=0), f, axis=1)[: y1 - y0, : x1 - x0]
+        own = full & blobs.mask[y0:y1, x0:x1]
+        rg = None if blobs.image_bgr.size == 0 else \
+            np.stack(chromaticity(blobs.image_bgr[y0:y1, x0:x1])[:2])
+        away = _thin_tails(own, (x0 <= 0, y0 <= 0, x1 >= w, y1 >= h), rg)
+        if not away.any():
+            continue
+        moved = cells & (_cell_sums(away, cells.shape, f) > _cell_sums(own & ~away, cells.shape, f))
+        if not moved.any() or moved.sum() == cells.sum():
+            continue
+        n_new, groups = cv2.connectedComponents(moved.astype(np.uint8), connectivity=8)
+        window = labels[cy0:cy1, cx0:cx1]
+        for g in range(1, n_new):
+            boxes.append(_box_of(groups == g) + [cx0, cy0, cx0, cy0])
+            window[groups == g] = len(boxes)
+        boxes[i] = _box_of(window == i + 1) + [cx0, cy0, cx0, cy0]
+        changed = True
+    if not changed:
+        return blobs
+    return _measured(blobs.mask, labels, np.array(boxes, np.int64).reshape(-1, 4), f,
+                     blobs.intensity, blobs.image_bgr)
 
 
 def shape_fits(blobs: SkinBlobs, shape: BlobShape) -> np.ndarray:
@@ -352,7 +492,8 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
     what joins it there is as often a shirt's skin-coloured stripe, thinner than the hand,
     that the opening cut off; a hand seen edge-on, two or three cells thick, loses its tapered
     ends to the opening, and they are as thick as that (easy 1607's right view kept 5 of its
-    cells, 57 % of the hand).
+    cells, 57 % of the hand). What of a stripe lies in the ring is cut off as in
+    `split_thin_tails` (easy 1634 at downsample 8: hand median 15.8 -> 8.7 mm).
     """
     f = blobs.downsample
     h, w = blobs.mask.shape
@@ -392,6 +533,18 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
         touches = np.zeros(n, bool)
         touches[np.unique(comp[sel])] = True
         sel |= _same_colour(blobs, full(own > 0) & skin, far & touches[comp], (fx0, fy0))
+    if follow_thick and not follow and sel.any():
+        # A stripe's first cell or two lie in the ring: judged as in `split_thin_tails`, on
+        # all the skin the window holds joined to the blob's, they go. Within the blob's own
+        # cells a tail's root is the hand's wrist as often as not (the sample's sleeve edges).
+        n, comp = cv2.connectedComponents(skin.astype(np.uint8), connectivity=8)
+        joined = np.zeros(n, bool)
+        joined[np.unique(comp[sel])] = True
+        joined[0] = False
+        rg = None if blobs.image_bgr.size == 0 else \
+            np.stack(chromaticity(blobs.image_bgr[fy0:fy1, fx0:fx1])[:2])
+        sel &= ~(_thin_tails(joined[comp], (fx0 <= 0, fy0 <= 0, fx1 >= w, fy1 >= h), rg,
+                             keep_root=True) & ~full(own > 0))
     if min_relative_intensity > 0 and sel.any():
         lum = blobs.intensity[fy0:fy1, fx0:fx1]
         sel &= lum >= min_relative_intensity * float(np.median(lum[sel]))

@@ -33,6 +33,7 @@ SAMPLE = Path(__file__).resolve().parent.parent / "sample_sessions" / "s1"
 SKIN_BGR = (112, 142, 203)   # r 0.44, g 0.31
 SHIRT_BGR = (120, 80, 50)
 WALL_BGR = (180, 175, 170)   # grey
+STRIPE_BGR = (126, 132, 207)  # r 0.445, g 0.284: a sleeve's skin-coloured stripe, 0.027 off in g
 
 
 def _image(h: int, w: int, bgr=WALL_BGR) -> np.ndarray:
@@ -589,6 +590,43 @@ def test_a_thin_hands_tapered_ends_the_grid_drops_are_followed(settings, rig) ->
         assert res.views[c].hand_px == pytest.approx([xs.mean(), ys.mean()], abs=0.3)
 
 
+@pytest.mark.parametrize("downsample", [1, 4, 8])
+def test_a_skin_coloured_stripe_up_the_sleeve_is_no_part_of_the_hand(settings, rig,
+                                                                      downsample: int) -> None:
+    # A shirt's skin-coloured stripe, 9 px wide, runs from the hand 120 px up the sleeve in the
+    # right view only (easy 1634). At downsample 4 and 1 it survives the grid's opening and
+    # joins the hand into an arm-shaped blob, too long for a hand or with its centre up the
+    # sleeve (80 % of the hands found at 4, 35 % at 1); it is split off, and the hand's centre
+    # and area are the disc's in both views. At 8 the stripe's first cell lies in the hand's
+    # ring and is cut there, all but its root (a quarter of the hand's radius): 0.7 px.
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [300.0, 260.0, -100.0]
+    discs = []
+
+    def paint(img, camera):
+        cv2.circle(img, tuple(int(round(t)) for t in camera.project(head[None])[0]), 20,
+                   SKIN_BGR, -1)
+        u, v = (int(round(t)) for t in camera.project(hand[None])[0])
+        disc = np.zeros((480, 640), np.uint8)
+        cv2.circle(disc, (u, v), 18, 1, -1)
+        if len(discs) == 1:                    # the right view
+            cv2.line(img, (u, v), (u - 35, v - 115), STRIPE_BGR, 9)
+        img[disc > 0] = SKIN_BGR
+        discs.append(disc > 0)
+
+    frames, _ = _painted_rooms(rig, head, settings, paint)
+    seg = replace(settings.segment, downsample=downsample)
+    res = _segment_first_frame(frames, rig, replace(settings, segment=seg))
+    for c in range(2):
+        ys, xs = np.nonzero(discs[c])
+        assert res.views[c].hand_blob >= 0, c
+        assert abs(res.views[c].hand_area_px - xs.size) <= 0.05 * xs.size, c
+        assert res.views[c].hand_px == pytest.approx([xs.mean(), ys.mean()],
+                                                     abs=0.6 if downsample < 8 else 1.0), c
+
+
 def _learnt_face(rig, settings, head, rng):
     """Per camera an image of a shaded face with eyes at `head` on the grey room, its head
     point's pixel and the face's mask, and the body templates that have learnt it."""
@@ -1036,6 +1074,98 @@ def test_a_shirts_thin_stripes_never_join_the_face_at_any_downsample(downsample:
     x0, y0, x1, y1 = blobs.bboxes_px[face]
     assert y1 <= 72 and 1400 <= blobs.areas_px[face] <= 1800
     assert np.linalg.norm(blobs.centroids_px[face] - [79.5, 35.5]) < 2.0
+
+
+def _hand_blob(mask: np.ndarray, downsample: int, image=None) -> skin_blobs.SkinBlobs:
+    """Blobs of `mask` with `split_thin_tails` applied to all of them."""
+    blobs = skin_blobs.find_blobs(mask, downsample=downsample, open_cells=True, image_bgr=image)
+    return skin_blobs.split_thin_tails(blobs, range(len(blobs)))
+
+
+def _blob_over(blobs: skin_blobs.SkinBlobs, uv) -> int:
+    b = skin_blobs.blob_at(blobs, np.asarray(uv, float))
+    assert b >= 0
+    return b
+
+
+@pytest.mark.parametrize("downsample", [1, 4])
+def test_an_edge_on_hand_and_a_short_finger_of_its_colour_stay_whole(downsample: int) -> None:
+    # An edge-on hand (elongation 5.7) is as thick all along: no part of it is a tail. A finger
+    # 14 px wide and 30 px long on a palm of radius 22 is thin but short and of the palm's
+    # colour: it stays. The same finger 0.05 off in r (a sleeve's stripe) is split off.
+    import cv2
+
+    mask = np.zeros((240, 320), np.uint8)
+    cv2.ellipse(mask, (90, 120), (80, 14), 20.0, 0, 360, 1, -1)
+    cv2.circle(mask, (240, 120), 22, 1, -1)
+    mask[68:110, 233:247] = 1                   # the finger, 30 px up from the palm
+    mask = mask > 0
+    plain = skin_blobs.find_blobs(mask, downsample=downsample, open_cells=True)
+    split = _hand_blob(mask, downsample)
+    for uv in ((90, 120), (240, 120)):
+        b0, b1 = _blob_over(plain, uv), _blob_over(split, uv)
+        assert split.areas_px[b1] == plain.areas_px[b0]
+    rg = np.full((240, 320), 0.31)
+    r = np.where(mask, 0.44, 0.33)
+    r[68:98, 233:247] = 0.49                    # the finger's colour differs
+    image = np.clip(_bgr_of(r, rg), 0, 255).astype(np.uint8)
+    coloured = _hand_blob(mask, downsample, image)
+    palm = _blob_over(coloured, (240, 120))
+    assert coloured.areas_px[palm] <= np.pi * 22 ** 2 + 0.2 * 420
+    assert coloured.centroids_px[palm][1] == pytest.approx(120.0, abs=1.5)
+    assert split.centroids_px[_blob_over(split, (240, 120))][1] < 118.0
+
+
+@pytest.mark.parametrize("downsample", [1, 4, 8])
+def test_a_speckled_edge_and_an_off_colour_rim_stay_with_the_hand(downsample: int) -> None:
+    # A hand before a skin-coloured wall (hard 1630): along its upper edge the skin mask is
+    # pitted where the wall's colour meets the skin's, and that band's colour is 0.03 off the
+    # rest. Thin to an opening, but no tail: it is the hand (the split took up to 70 % of
+    # such hands, and their centres up to 10 px with them). Nor is a short bump of the
+    # outline whose colour JPEG mixed with the room's (easy 1628 lost 3-10 % of its hands).
+    import cv2
+
+    rng = np.random.default_rng(3)
+    disc = np.zeros((240, 320), np.uint8)
+    cv2.circle(disc, (160, 120), 26, 1, -1)
+    cv2.ellipse(disc, (187, 120), (9, 5), 0.0, 0, 360, 1, -1)      # the bump, 9 px out
+    disc = disc > 0
+    yy, xx = np.mgrid[:240, :320]
+    band = disc & (yy < 104)
+    mask = disc & ~(band & (rng.random(disc.shape) < 0.25))
+    r = np.where(mask, 0.44, 0.33)
+    r[band] = 0.47
+    r[disc & (xx > 184)] = 0.49
+    image = np.clip(_bgr_of(r, np.full(r.shape, 0.31)), 0, 255).astype(np.uint8)
+    plain = skin_blobs.find_blobs(mask, downsample=downsample, open_cells=True)
+    split = _hand_blob(mask, downsample, image)
+    b0, b1 = _blob_over(plain, (160, 120)), _blob_over(split, (160, 120))
+    assert split.areas_px[b1] == plain.areas_px[b0]
+    assert np.array_equal(split.centroids_px[b1], plain.centroids_px[b0])
+
+
+@pytest.mark.parametrize("downsample", [1, 4])
+def test_a_hand_cut_by_the_border_keeps_its_pixels_and_loses_its_stripe(downsample: int
+                                                                         ) -> None:
+    # A hand half below the image's bottom edge, with a stripe up the sleeve: its inscribed
+    # radius is measured to its own edges, not the border's (which would halve it) nor as if
+    # it went on for ever below (which would make most of the hand thin).
+    import cv2
+
+    mask = np.zeros((240, 320), np.uint8)
+    cv2.circle(mask, (160, 236), 24, 1, -1)
+    cv2.line(mask, (160, 236), (100, 120), 1, 7)
+    mask = mask > 0
+    disc = np.zeros((240, 320), np.uint8)
+    cv2.circle(disc, (160, 236), 24, 1, -1)
+    hand = disc > 0
+    split = _hand_blob(mask, downsample)
+    b = _blob_over(split, (160, 230))
+    ys, xs = np.nonzero(hand)
+    assert abs(split.areas_px[b] - hand.sum()) <= 0.05 * hand.sum()
+    assert split.centroids_px[b] == pytest.approx([xs.mean(), ys.mean()], abs=1.0)
+    stripe = _blob_over(split, (115, 149))
+    assert stripe != b
 
 
 # ---------------------------------------------------------------------------- prediction
