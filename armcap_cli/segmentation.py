@@ -551,6 +551,10 @@ def _merged_since_apart(areas_px: tuple[float, float], state: SegmentState, fram
     return all(a > (1.0 + tolerance) * b for a, b in zip(areas_px, state.apart[1], strict=True))
 
 
+# `subject_skin`: the largest hole in the changed pixels that is taken for a speckle.
+_PINHOLE_MAX_PX = 100
+
+
 def subject_skin(frame_skin: np.ndarray, background: Background, changed: np.ndarray
                  ) -> np.ndarray:
     """Skin of the subject: skin pixels of the frame, less those that were skin-coloured in the
@@ -560,8 +564,17 @@ def subject_skin(frame_skin: np.ndarray, background: Background, changed: np.nda
 
     `changed` should be a difference from the background at the camera's noise level, not the
     silhouette's threshold: a hand in front of a panel of its own colour differs from it only
-    by its shading, often by less than the silhouette threshold."""
-    return frame_skin & ~(background.skin & ~changed)
+    by its shading, often by less than the silhouette threshold. So little, at times, that only
+    some of its pixels pass: the unchanged holes it encloses (4-connected, up to
+    `_PINHOLE_MAX_PX`) count as changed, or the speckled hand fills too few of the grid's cells
+    and falls apart (hard 1630's hand p90 41.2 -> 25.9 mm at downsample 8). Unlike a closing,
+    this never grows the skin into the panel along its outline (a 5-px closing cost the sample
+    session's hand 3 mm of p90)."""
+    n, holes, stats, _ = cv2.connectedComponentsWithStats((~changed).astype(np.uint8),
+                                                          connectivity=4)
+    small = stats[:, cv2.CC_STAT_AREA] <= _PINHOLE_MAX_PX
+    small[0] = False   # label 0: the changed pixels themselves
+    return frame_skin & ~(background.skin & ~(changed | small[holes]))
 
 
 def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],

@@ -1225,6 +1225,40 @@ def test_a_hand_before_a_panel_of_its_colour_is_kept_by_its_shading(settings) ->
     assert not kept[:, 45:].any() and not kept[:8, 30:].any()
 
 
+def test_a_hand_barely_darker_than_its_panel_keeps_the_pixels_it_encloses(settings) -> None:
+    # The same panel; the hand before it is darker by about the camera's noise level, so only
+    # some of its pixels pass `changed` (hard 1630: the speckle fills too few of the grid's
+    # cells and the hand falls apart). The unchanged holes it encloses are its own; the panel
+    # around it, unchanged, stays out right up to the hand's edges: no more than the noise's
+    # own specks (1.4 % of it changed), far from the hand or near it.
+    import cv2
+
+    rng = np.random.default_rng(11)
+    panel = np.array([100.0, 130.0, 185.0])
+
+    def shot(dark=None) -> np.ndarray:
+        img = np.tile(panel, (60, 90, 1))
+        if dark is not None:
+            img[dark] *= 0.94
+        return np.clip(img + rng.normal(0.0, 2.5, img.shape), 0, 255).astype(np.uint8)
+
+    hand = np.zeros((60, 90), bool)
+    hand[15:45, 25:60] = True
+    bg, frame = shot(), shot(hand)
+    background = segmentation.prepare_background(bg, settings.segment.skin)
+    changed = foreground.background_difference(frame, bg) > settings.segment.skin_change_threshold
+    assert 0.5 < changed[hand].mean() < 0.75          # speckled
+    skin = skin_colour.skin_mask(frame, settings.segment.skin)
+    assert skin.mean() > 0.95                          # all of it skin-coloured
+    kept = segmentation.subject_skin(skin, background, changed)
+    inner = np.zeros_like(hand)
+    inner[17:43, 27:58] = True
+    assert kept[inner].mean() > 0.97
+    near = cv2.dilate(hand.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool) & ~hand
+    assert kept[near].mean() < 0.03
+    assert kept[~hand & ~near].mean() < 0.025
+
+
 def test_a_wall_just_outside_the_skin_box_leaves_no_specks_of_skin(settings) -> None:
     # A pink wall at r = 0.396, just below the box's 0.40: the camera's noise puts a speck of
     # it in the box in every frame, unchanged from the empty room at the noise level. Those
