@@ -140,6 +140,19 @@ def _cell_sums(px: np.ndarray, cells_shape: tuple[int, int], f: int) -> np.ndarr
     return padded.reshape(hc, f, wc, f).sum(axis=(1, 3))
 
 
+def _cells_in_px(cells: np.ndarray, f: int, h: int, w: int) -> np.ndarray:
+    """(h, w): each coarse cell of `cells` repeated over its f x f pixels, cropped to h x w."""
+    return np.repeat(np.repeat(cells, f, axis=0), f, axis=1)[:h, :w]
+
+
+def _window_rg(blobs: SkinBlobs, x0: int, y0: int, x1: int, y1: int) -> np.ndarray | None:
+    """(2, y1 - y0, x1 - x0) chromaticity r, g of the blobs' image in the window, or None
+    without an image."""
+    if blobs.image_bgr.size == 0:
+        return None
+    return np.stack(chromaticity(blobs.image_bgr[y0:y1, x0:x1])[:2])
+
+
 def _box_of(cells: np.ndarray) -> np.ndarray:
     """(4,) int64 x0, y0, x1, y1 (exclusive) of the True cells of `cells`."""
     ys, xs = np.nonzero(cells)
@@ -223,9 +236,8 @@ def split_thin_tails(blobs: SkinBlobs, indices) -> SkinBlobs:
     hands at downsample 4). A tail is skin thinner than half the blob's largest inscribed radius
     (the opening with a disc of that radius removes it) that runs at least three such radii, or
     at least one and differs from the rest in chromaticity by more than `_REACH_MAX_CHROMA`.
-    The coarse cells
-    holding more of a tail's pixels than of the rest go to new blobs, one per 8-connected group.
-    Blob indices are kept; the tails come after them.
+    The coarse cells holding more of a tail's pixels than of the rest go to new blobs, one per
+    8-connected group. Blob indices are kept; the tails come after them.
     """
     f = blobs.downsample
     h, w = blobs.mask.shape
@@ -237,11 +249,9 @@ def split_thin_tails(blobs: SkinBlobs, indices) -> SkinBlobs:
         cx0, cy0, cx1, cy1 = (int(v) for v in boxes[i])
         x0, y0, x1, y1 = cx0 * f, cy0 * f, min(cx1 * f, w), min(cy1 * f, h)
         cells = labels[cy0:cy1, cx0:cx1] == i + 1
-        full = np.repeat(np.repeat(cells, f, axis=0), f, axis=1)[: y1 - y0, : x1 - x0]
-        own = full & blobs.mask[y0:y1, x0:x1]
-        rg = None if blobs.image_bgr.size == 0 else \
-            np.stack(chromaticity(blobs.image_bgr[y0:y1, x0:x1])[:2])
-        away = _thin_tails(own, (x0 <= 0, y0 <= 0, x1 >= w, y1 >= h), rg)
+        own = _cells_in_px(cells, f, y1 - y0, x1 - x0) & blobs.mask[y0:y1, x0:x1]
+        away = _thin_tails(own, (x0 <= 0, y0 <= 0, x1 >= w, y1 >= h),
+                           _window_rg(blobs, x0, y0, x1, y1))
         if not away.any():
             continue
         moved = cells & (_cell_sums(away, cells.shape, f) > _cell_sums(own & ~away, cells.shape, f))
@@ -426,7 +436,7 @@ def blob_cells_of(blobs: SkinBlobs, index: int, *, grow: int = 0) -> np.ndarray:
         cells = cv2.dilate(cells, np.ones((2 * grow + 1, 2 * grow + 1), np.uint8))
     f = blobs.downsample
     h, w = blobs.mask.shape
-    return np.repeat(np.repeat(cells.astype(bool), f, axis=0), f, axis=1)[:h, :w]
+    return _cells_in_px(cells.astype(bool), f, h, w)
 
 
 # How many coarse cells beyond a blob's ring of empty cells `blob_pixels` follows its skin.
@@ -512,7 +522,7 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
     fy1, fx1 = min(cy1 * f, h), min(cx1 * f, w)
 
     def full(cells: np.ndarray) -> np.ndarray:
-        return np.repeat(np.repeat(cells, f, axis=0), f, axis=1)[: fy1 - fy0, : fx1 - fx0]
+        return _cells_in_px(cells, f, fy1 - fy0, fx1 - fx0)
 
     skin = blobs.mask[fy0:fy1, fx0:fx1]
     sel = full(ring) & skin
@@ -541,10 +551,9 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
         joined = np.zeros(n, bool)
         joined[np.unique(comp[sel])] = True
         joined[0] = False
-        rg = None if blobs.image_bgr.size == 0 else \
-            np.stack(chromaticity(blobs.image_bgr[fy0:fy1, fx0:fx1])[:2])
-        sel &= ~(_thin_tails(joined[comp], (fx0 <= 0, fy0 <= 0, fx1 >= w, fy1 >= h), rg,
-                             keep_root=True) & ~full(own > 0))
+        sel &= ~(_thin_tails(joined[comp], (fx0 <= 0, fy0 <= 0, fx1 >= w, fy1 >= h),
+                             _window_rg(blobs, fx0, fy0, fx1, fy1), keep_root=True)
+                 & ~full(own > 0))
     if min_relative_intensity > 0 and sel.any():
         lum = blobs.intensity[fy0:fy1, fx0:fx1]
         sel &= lum >= min_relative_intensity * float(np.median(lum[sel]))
