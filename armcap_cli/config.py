@@ -128,6 +128,7 @@ class SegmentSettings:
     reach_tolerance_mm: float = _spec("a length in mm >= 0", 0.0, None)
     background_threshold: float = _positive("difference in grey levels")
     skin_change_threshold: float = _positive("difference in grey levels")
+    skin_change_noise_factor: float = _spec("a factor >= 0", 0.0, None)
     closing_kernel_px: int = _spec("a whole number in [1, 99]", 1, 99)
     roi_margin_mm: float = _spec("a length in mm >= 0", 0.0, None)
     body_mask_margin_px: float = _spec("a length in px >= 0", 0.0, None)

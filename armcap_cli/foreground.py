@@ -44,6 +44,54 @@ def background_difference(frame_bgr: np.ndarray, background_bgr: np.ndarray, *,
     return diff.max(axis=-1)
 
 
+# `room_change`: the noise is never taken for less than this many grey levels (an 8-bit
+# image's quantisation and JPEG's ringing, where a clean synthetic frame measures 0).
+_MIN_NOISE_THRESHOLD = 3.0
+# `room_change`: a pixel changed by less than the fixed threshold counts where at least this
+# fraction of its 5x5 neighbourhood did too, this many px or more inside the edge of such.
+_WEAK_CHANGE_DENSITY = 0.6
+_WEAK_EDGE_PX = 2
+
+
+def change_threshold(difference: np.ndarray, *, at_most: float, noise_factor: float,
+                     step: int = 4) -> float:
+    """`noise_factor` times the median of `difference` (`background_difference`) on a pixel
+    grid, at most `at_most`; `at_most` itself when `noise_factor` is 0. The median is the
+    camera's noise as long as the subject covers less than half the image, as in
+    `brightness_gain`."""
+    if noise_factor <= 0:
+        return float(at_most)
+    noise = float(np.median(difference[::step, ::step]))
+    return float(min(at_most, max(noise_factor * noise, _MIN_NOISE_THRESHOLD)))
+
+
+def room_change(difference: np.ndarray, *, threshold: float, noise_factor: float
+                ) -> np.ndarray:
+    """(H, W) bool: pixels that changed from the empty room. More than `threshold` grey
+    levels of `difference`; or more than `change_threshold` (the camera's measured noise times
+    `noise_factor`, where that is less) where most of the pixel's 5x5 neighbours did too and
+    the pixel lies `_WEAK_EDGE_PX` or more inside the edge of such dense change.
+
+    A fixed threshold suits one camera only: our sessions' median difference runs from 2.0
+    grey levels (easy) to 3.9 (hard), so 10 keeps 2.5 % of a hard session's still wall but
+    misses the top of a hand before a wooden panel of its own colour in an easy one, where the
+    hand differs from the panel by 8 to 14 (easy 1637: 84 % of the hands found). Below the
+    fixed threshold only dense change well inside its edge counts: JPEG's ringing and colour
+    bleeding beside a hand's edge change the panel by as much, in thin streaks and a band 1-2
+    px wide, which would join the hand (easy 1411's hand grew by 6 % and moved 0.5 px; its
+    p90 18.4 -> 25.9 mm). A hand wholly before its panel loses a rim of 2-3 px."""
+    strong = difference > threshold
+    low = change_threshold(difference, at_most=threshold, noise_factor=noise_factor)
+    if low >= threshold:
+        return strong
+    weak = (difference > low).astype(np.float32)
+    dense = (cv2.boxFilter(weak, -1, (5, 5), borderType=cv2.BORDER_REPLICATE)
+             >= _WEAK_CHANGE_DENSITY).astype(np.uint8)
+    inner = cv2.erode(dense, np.ones((2 * _WEAK_EDGE_PX + 1,) * 2, np.uint8),
+                      borderType=cv2.BORDER_REPLICATE)
+    return strong | inner.astype(bool)
+
+
 def foreground_mask(frame_bgr: np.ndarray, background_bgr: np.ndarray, *, threshold: float,
                     closing_kernel_px: int, difference: np.ndarray | None = None) -> np.ndarray:
     """(H, W) bool silhouette: |frame - gain * background| above `threshold` in any channel,

@@ -56,6 +56,7 @@ from armcap_cli.foreground import (
     body_part_mask,
     brightness_gain,
     foreground_mask,
+    room_change,
 )
 from armcap_cli.rig import CAMERAS, StereoRig
 from armcap_cli.skin_blobs import (
@@ -617,7 +618,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                                                                              b.gain_bgr))
                         for b, box, sk in zip(backgrounds, state.skin_boxes, skins, strict=True))
     # Changed from the empty room at the camera's noise level (see `subject_skin`).
-    changed = tuple(d > seg.skin_change_threshold for d in diffs)
+    changed = tuple(room_change(d, threshold=seg.skin_change_threshold,
+                                noise_factor=seg.skin_change_noise_factor) for d in diffs)
     blobs = tuple(find_blobs(subject_skin(skin_mask(f, sk, b.gain_bgr), b, ch),
                              downsample=seg.downsample, min_cell_fill=seg.min_cell_fill,
                              open_cells=seg.open_cells, image_bgr=f)

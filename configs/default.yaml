@@ -74,6 +74,7 @@ segment:
   reach_tolerance_mm: 50         # a hand may lie this far beyond upper_arm_mm + forearm_mm from the shoulder
   background_threshold: 28       # |frame - background| (grey levels, after brightness normalisation) above this is foreground
   skin_change_threshold: 10      # a room pixel that was skin-coloured is the subject's skin only where it changed by more than this (grey levels, as above; camera noise level)
+  skin_change_noise_factor: 3.0  # ... or by more than this many times the frame's median difference from the background (its measured noise), where that is less, well inside a dense patch of such change; 0: the fixed threshold only
   closing_kernel_px: 7           # morphological closing of the silhouette, elliptic kernel size in px
   roi_margin_mm: 120             # the arm region of interest reaches this far beyond the arm's span
   body_mask_margin_px: 4         # head and torso model outlines are grown by this much before masking

@@ -1259,6 +1259,82 @@ def test_a_hand_barely_darker_than_its_panel_keeps_the_pixels_it_encloses(settin
     assert kept[~hand & ~near].mean() < 0.025
 
 
+def test_the_change_threshold_is_the_cameras_measured_noise_capped_by_the_config() -> None:
+    # Median difference of pure noise, times the factor; a subject over a third of the image
+    # hardly moves it; never above `at_most`, never below 3 grey levels; factor 0: `at_most`.
+    rng = np.random.default_rng(3)
+
+    def difference(sigma: float) -> np.ndarray:
+        bg = rng.normal(128.0, sigma, (240, 320, 3))
+        return np.abs(bg - rng.normal(128.0, sigma, bg.shape)).max(axis=-1).astype(np.float32)
+
+    quiet, noisy = difference(1.0), difference(3.0)
+    assert foreground.change_threshold(quiet, at_most=10.0, noise_factor=3.0) == \
+        pytest.approx(3.0 * np.median(quiet), rel=0.03)
+    assert 4.5 < foreground.change_threshold(quiet, at_most=10.0, noise_factor=3.0) < 6.0
+    with_subject = quiet.copy()
+    with_subject[:, :110] = 90.0
+    assert foreground.change_threshold(with_subject, at_most=10.0, noise_factor=3.0) < 8.0
+    assert foreground.change_threshold(noisy, at_most=10.0, noise_factor=3.0) == 10.0
+    assert foreground.change_threshold(quiet, at_most=10.0, noise_factor=0.0) == 10.0
+    assert foreground.change_threshold(np.zeros((48, 64), np.float32), at_most=10.0,
+                                       noise_factor=3.0) == 3.0
+
+
+def test_a_hand_before_its_panel_in_a_quiet_camera_is_whole(settings, rig) -> None:
+    # Easy 1637: the hand held up before a wooden panel of its own colour differs from it by
+    # 8 grey levels at most, in a camera whose noise is half the hard sessions'. The fixed 10
+    # grey levels of `skin_change_threshold` keep a speck of it in ten: the hand falls apart on
+    # the grid (84 % found at downsample 8, p90 35 mm). Three times this camera's measured
+    # noise, where most of a pixel's neighbours changed as much, keeps it, and leaves the panel
+    # around it out.
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [250.0, 150.0, -100.0]
+    panel_bgr = np.array([100.0, 130.0, 185.0])
+    rng = np.random.default_rng(17)
+
+    def noisy(img: np.ndarray) -> np.ndarray:
+        return np.clip(img + rng.normal(0.0, 1.0, img.shape), 0, 255).astype(np.uint8)
+
+    frames, backgrounds, shapes = [], [], []
+    for cam in segmentation.CAMERAS:
+        camera = rig.camera(cam)
+        u, v = (int(round(t)) for t in camera.project(hand[None])[0])
+        room = _image(480, 640).astype(np.float64)
+        room[v - 60:v + 60, u - 45:u + 70] = panel_bgr
+        backgrounds.append(noisy(room))
+        room[foreground.body_part_mask(head, settings.subject, camera, (640, 480), "torso")] = \
+            SHIRT_BGR
+        cv2.circle(room, tuple(int(round(t)) for t in camera.project(head[None])[0]), 18,
+                   SKIN_BGR, -1)
+        mask = np.zeros((480, 640), np.uint8)
+        cv2.ellipse(mask, (u, v), (24, 16), 10.0, 0, 360, 1, -1)
+        room[mask > 0] = panel_bgr - [5.0, 6.0, 8.0]
+        frames.append(noisy(room))
+        shapes.append(mask > 0)
+
+    def segment(noise_factor: float) -> segmentation.FrameSegmentation:
+        seg = replace(settings.segment, skin_change_noise_factor=noise_factor)
+        res, _ = segmentation.segment_frame(
+            0, tuple(frames), segmentation.prepare_backgrounds(tuple(backgrounds), seg), rig,
+            segmentation.SegmentState(), settings=seg, subject=settings.subject)
+        return res
+
+    res = segment(3.0)
+    for c in range(2):
+        ys, xs = np.nonzero(shapes[c])
+        assert res.views[c].hand_blob >= 0, c
+        # Less its rim, 2-3 px (the price of keeping JPEG's streaks out), and nothing more.
+        assert 0.65 * xs.size < res.views[c].hand_area_px <= xs.size, c
+        assert res.views[c].hand_px == pytest.approx([xs.mean(), ys.mean()], abs=0.5), c
+    assert np.linalg.norm(res.hand_mm - hand) < 10.0
+    fixed = segment(0.0)
+    assert any(v.hand_blob < 0 or v.hand_area_px < 0.8 * s.sum()
+               for v, s in zip(fixed.views, shapes, strict=True))
+
+
 def test_a_wall_just_outside_the_skin_box_leaves_no_specks_of_skin(settings) -> None:
     # A pink wall at r = 0.396, just below the box's 0.40: the camera's noise puts a speck of
     # it in the box in every frame, unchanged from the empty room at the noise level. Those
@@ -1664,3 +1740,4 @@ def test_settings_schema_knows_the_new_keys() -> None:
               "segment.skin.adapt_max_widening", "segment.skin.adapt_margin",
               "segment.skin.hair_relative_intensity"):
         assert k in keys
+
