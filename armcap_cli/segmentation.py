@@ -363,6 +363,21 @@ def _choose_hand(blobs: tuple[SkinBlobs, SkinBlobs], windows, exclude: tuple[int
     return int(i[k]), int(j[k])
 
 
+def _pixel_centred(blobs: SkinBlobs, window: tuple[np.ndarray | None, float], exclude: int,
+                   seg: SegmentSettings) -> SkinBlobs:
+    """`blobs` with the centroid of each hand-shaped blob in `window` (but `exclude`) that of
+    its full-resolution pixels, as the hand's own will be measured (`measure_part`)."""
+    cand = np.flatnonzero(shape_fits(blobs, seg.hand) & in_window(blobs, *window)
+                          & (np.arange(len(blobs)) != exclude))
+    if not cand.size:
+        return blobs
+    uv = blobs.centroids_px.copy()
+    for k in cand:
+        uv[k] = measure_part(blobs, int(k), min_relative_intensity=seg.skin.min_relative_intensity,
+                             follow_thick=True).uv_px
+    return replace(blobs, centroids_px=uv)
+
+
 @dataclass(frozen=True)
 class Background:
     """The empty scene of one camera and where it is already skin-coloured."""
@@ -660,6 +675,12 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         & (np.arange(len(b)) != ex))) for b, win, ex in zip(blobs, hand_win, not_hand,
                                                              strict=True))
     di, dj = _choose_hand(own_blobs, hand_win, not_hand, rig, shoulder, seg, subject)
+    if min(di, dj) < 0:
+        # The grid's centre of a hand it cut (edge-on, or speckled before a panel) can be 15
+        # px off its pixels', and the pair then out of reach or off the epipolar line.
+        di, dj = _choose_hand(tuple(_pixel_centred(b, win, ex, seg) for b, win, ex in
+                                    zip(own_blobs, hand_win, not_hand, strict=True)),
+                              hand_win, not_hand, rig, shoulder, seg, subject)
     hand_blobs, on_face = own_blobs, False
     if min(di, dj) < 0 and seg.hand_on_face and seg.body_template \
             and np.all(np.isfinite(head_mm)):

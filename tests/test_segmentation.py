@@ -1735,9 +1735,36 @@ def test_settings_schema_knows_the_new_keys() -> None:
     keys = config_mod.known_keys()
     for k in ("segment.open_cells", "segment.pair_max_reproj_px", "segment.reach_tolerance_mm",
               "segment.min_torso_support", "segment.skin.min_relative_intensity",
-              "segment.skin_change_threshold", "segment.skin.balance_cameras",
+              "segment.skin_change_threshold", "segment.skin_change_noise_factor",
+              "segment.skin.balance_cameras",
               "segment.skin.balance_max_gain", "segment.skin.adapt_to_face",
               "segment.skin.adapt_max_widening", "segment.skin.adapt_margin",
               "segment.skin.hair_relative_intensity"):
         assert k in keys
 
+
+def test_a_hand_the_grid_cut_is_paired_on_its_pixels_centres(settings) -> None:
+    # Hard 1639, frame 17 (tests/data/hard1639_frame17/SOURCE.md): the grid keeps half of an
+    # edge-on hand in the left view, its centre 14 px off, and the pair lies beyond the arm's
+    # reach. Paired on the centres of the blobs' full-resolution pixels, as the hand's will be
+    # measured, it is in reach, and the hand is found.
+    import csv
+
+    from armcap_cli.session import open_session, read_background, read_image
+
+    root = Path(__file__).parent / "data" / "hard1639_frame17"
+    s = config_mod.load_config(session_yaml=root / "session.yaml").settings
+    frames = tuple(read_image(root / "frames" / cam / "000017.jpg")
+                   for cam in segmentation.CAMERAS)
+    backgrounds = segmentation.prepare_backgrounds(
+        tuple(read_background(open_session(root), (640, 480))), s.segment)
+    rig = read_rig(root / "truth" / "cameras.yaml")
+    res, _ = segmentation.segment_frame(17, frames, backgrounds, rig, segmentation.SegmentState(),
+                                        settings=s.segment, subject=s.subject)
+    with open(root / "ground_truth.csv", encoding="utf-8") as f:
+        truth = next(csv.DictReader(f))
+    hand = np.array([float(truth[f"hand_{a}"]) for a in "xyz"])
+    head = np.array([float(truth[f"head_{a}"]) for a in "xyz"])
+    assert np.linalg.norm(res.head_mm - head) < 20.0
+    assert all(v.hand_blob >= 0 for v in res.views)
+    assert np.linalg.norm(res.hand_mm - hand) < 30.0
