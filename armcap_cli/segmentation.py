@@ -365,17 +365,22 @@ def _choose_hand(blobs: tuple[SkinBlobs, SkinBlobs], windows, exclude: tuple[int
 
 def _pixel_centred(blobs: SkinBlobs, window: tuple[np.ndarray | None, float], exclude: int,
                    seg: SegmentSettings) -> SkinBlobs:
-    """`blobs` with the centroid of each hand-shaped blob in `window` (but `exclude`) that of
-    its full-resolution pixels, as the hand's own will be measured (`measure_part`)."""
-    cand = np.flatnonzero(shape_fits(blobs, seg.hand) & in_window(blobs, *window)
+    """`blobs` with the centroid and area of each blob in `window` (but `exclude`) that could
+    be a hand those of its full-resolution pixels, as the hand's own will be measured
+    (`measure_part`). Could be: a hand's shape with half its least area, since a small hand
+    the grid cuts into cells less than half full keeps fewer of its pixels in them (hard 1648:
+    a hand half hidden by its sleeve, 250 px, kept 116; the least is 120)."""
+    small = replace(seg.hand, min_area_px=seg.hand.min_area_px / 2)
+    cand = np.flatnonzero(shape_fits(blobs, small) & in_window(blobs, *window)
                           & (np.arange(len(blobs)) != exclude))
     if not cand.size:
         return blobs
-    uv = blobs.centroids_px.copy()
+    uv, area = blobs.centroids_px.copy(), blobs.areas_px.copy()
     for k in cand:
-        uv[k] = measure_part(blobs, int(k), min_relative_intensity=seg.skin.min_relative_intensity,
-                             follow_thick=True).uv_px
-    return replace(blobs, centroids_px=uv)
+        part = measure_part(blobs, int(k), min_relative_intensity=seg.skin.min_relative_intensity,
+                            follow_thick=True)
+        uv[k], area[k] = part.uv_px, part.area_px
+    return replace(blobs, centroids_px=uv, areas_px=area)
 
 
 @dataclass(frozen=True)
@@ -677,7 +682,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     di, dj = _choose_hand(own_blobs, hand_win, not_hand, rig, shoulder, seg, subject)
     if min(di, dj) < 0:
         # The grid's centre of a hand it cut (edge-on, or speckled before a panel) can be 15
-        # px off its pixels', and the pair then out of reach or off the epipolar line.
+        # px off its pixels', and the pair then out of reach or off the epipolar line; a
+        # small hand's area in the grid's cells can be below the least a hand's may be.
         di, dj = _choose_hand(tuple(_pixel_centred(b, win, ex, seg) for b, win, ex in
                                     zip(own_blobs, hand_win, not_hand, strict=True)),
                               hand_win, not_hand, rig, shoulder, seg, subject)

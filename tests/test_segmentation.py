@@ -1768,3 +1768,33 @@ def test_a_hand_the_grid_cut_is_paired_on_its_pixels_centres(settings) -> None:
     assert np.linalg.norm(res.head_mm - head) < 20.0
     assert all(v.hand_blob >= 0 for v in res.views)
     assert np.linalg.norm(res.hand_mm - hand) < 30.0
+
+
+@pytest.mark.parametrize("offset_px", [(0, 0), (2, 3), (5, 1), (3, 6)])
+def test_a_small_hand_is_found_whichever_way_the_grid_falls_on_it(settings, rig, offset_px
+                                                                   ) -> None:
+    # A hand of 197 px, above `hand.min_area_px` (120, full-resolution px), half hidden by
+    # its sleeve as in hard 1648 (frames 90-97). Where the downsample-8 grid cuts it into
+    # cells less than half full, the blob's pixels in its cells are fewer than 120, and the
+    # hand went unfound at three of these four offsets. Measured at full resolution it is whole.
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [250.0, 150.0, -100.0]
+
+    def paint(img, camera):
+        cv2.circle(img, tuple(int(round(t)) for t in camera.project(head[None])[0]), 18,
+                   SKIN_BGR, -1)
+        u, v = camera.project(hand[None])[0]
+        mask = np.zeros((480, 640), np.uint8)
+        cv2.circle(mask, (int(u) + offset_px[0], int(v) + offset_px[1]), 8, 1, -1)
+        img[mask > 0] = SKIN_BGR
+        return mask > 0
+
+    frames, shapes = _painted_rooms(rig, head, settings, paint)
+    res = _segment_first_frame(frames, rig, settings)
+    for c in range(2):
+        ys, xs = np.nonzero(shapes[c])
+        assert res.views[c].hand_blob >= 0, c
+        assert res.views[c].hand_area_px == xs.size
+        assert res.views[c].hand_px == pytest.approx([xs.mean(), ys.mean()], abs=0.3)
