@@ -506,6 +506,14 @@ def _shirted_room(camera, head_mm, settings) -> np.ndarray:
     return img
 
 
+def _paint_face(img: np.ndarray, camera, head_mm: np.ndarray, *, radius_px: int = 18) -> None:
+    """A face: a disc of skin where `camera` sees the head point."""
+    import cv2
+
+    cv2.circle(img, tuple(int(round(t)) for t in camera.project(head_mm[None])[0]), radius_px,
+               SKIN_BGR, -1)
+
+
 def _painted_rooms(rig, head_mm, settings, paint) -> tuple[list[np.ndarray], list]:
     """Per camera the shirted room with `paint(image, camera)` drawn into it, and what `paint`
     returned (the shapes it drew)."""
@@ -572,8 +580,7 @@ def test_a_thin_hands_tapered_ends_the_grid_drops_are_followed(settings, rig) ->
     hand = head + [420.0, 160.0, -80.0]
 
     def paint(img, camera):
-        cv2.circle(img, tuple(int(round(t)) for t in camera.project(head[None])[0]), 18,
-                   SKIN_BGR, -1)
+        _paint_face(img, camera, head)
         u, v = camera.project(hand[None])[0]
         mask = np.zeros((480, 640), np.uint8)
         # Off the grid: the cut falls at a different place along the hand in each view.
@@ -606,8 +613,7 @@ def test_a_skin_coloured_stripe_up_the_sleeve_is_no_part_of_the_hand(settings, r
     discs = []
 
     def paint(img, camera):
-        cv2.circle(img, tuple(int(round(t)) for t in camera.project(head[None])[0]), 20,
-                   SKIN_BGR, -1)
+        _paint_face(img, camera, head, radius_px=20)
         u, v = (int(round(t)) for t in camera.project(hand[None])[0])
         disc = np.zeros((480, 640), np.uint8)
         cv2.circle(disc, (u, v), 18, 1, -1)
@@ -1307,8 +1313,7 @@ def test_a_hand_before_its_panel_in_a_quiet_camera_is_whole(settings, rig) -> No
         backgrounds.append(noisy(room))
         room[foreground.body_part_mask(head, settings.subject, camera, (640, 480), "torso")] = \
             SHIRT_BGR
-        cv2.circle(room, tuple(int(round(t)) for t in camera.project(head[None])[0]), 18,
-                   SKIN_BGR, -1)
+        _paint_face(room, camera, head)
         mask = np.zeros((480, 640), np.uint8)
         cv2.ellipse(mask, (u, v), (24, 16), 10.0, 0, 360, 1, -1)
         room[mask > 0] = panel_bgr - [5.0, 6.0, 8.0]
@@ -1783,8 +1788,7 @@ def test_a_small_hand_is_found_whichever_way_the_grid_falls_on_it(settings, rig,
     hand = head + [250.0, 150.0, -100.0]
 
     def paint(img, camera):
-        cv2.circle(img, tuple(int(round(t)) for t in camera.project(head[None])[0]), 18,
-                   SKIN_BGR, -1)
+        _paint_face(img, camera, head)
         u, v = camera.project(hand[None])[0]
         mask = np.zeros((480, 640), np.uint8)
         cv2.circle(mask, (int(u) + offset_px[0], int(v) + offset_px[1]), 8, 1, -1)
