@@ -463,8 +463,15 @@ class ResolvedConfig:
     origin: Mapping[str, str]
 
     def section(self, *names: str) -> dict[str, Any]:
-        """The merged mapping of the given top-level keys (used to hash a stage's inputs)."""
-        return {n: copy.deepcopy(self.merged[n]) for n in names}
+        """The merged mapping of the given keys (used to hash a stage's inputs): top-level keys,
+        or dotted paths to one part of a section ("track.limits"), kept under their path."""
+        out: dict[str, Any] = {}
+        for name in names:
+            value = self.merged
+            for part in name.split("."):
+                value = value[part]
+            out[name] = copy.deepcopy(value)
+        return out
 
 
 def load_config(config_file: Path | None = None, session_yaml: Path | None = None,

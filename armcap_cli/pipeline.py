@@ -218,7 +218,8 @@ def run_segment(session_path: Path, *, out: Path | None = None, config_file: Pat
         for pair in progress(source, total=len(source), desc="segment", quiet=quiet):
             frames = (pair.left_bgr, pair.right_bgr)
             result, state = seg_mod.segment_frame(pair.index, frames, backgrounds, rig, state,
-                                                  settings=s.segment, subject=s.subject)
+                                                  settings=s.segment, subject=s.subject,
+                                                  limits=s.track.limits)
             for cam, view, mask in zip(seg_mod.CAMERAS, result.views, result.silhouettes,
                                        strict=True):
                 csv_file.write(seg_mod.blobs_csv_line(pair.index, cam, view))
@@ -435,7 +436,7 @@ def track_session(session_path: Path, *, out: Path | None = None, force: bool = 
                             lambda: run_calibrate(session.root, **kw).splitlines()[-1]))
     seg = out_dir / "segment"
     key = manifest.stage_key([session.frames_dir, root / "background", calibration_yaml],
-                             resolved.section("segment", "subject"), root=root)
+                             resolved.section("segment", "subject", "track.limits"), root=root)
     lines.append(_stage(out_dir, "segment", key, [seg / "blobs.csv", seg / "silhouettes.bin"],
                         force, lambda: run_segment(session.root, **kw)))
     key = manifest.stage_key([seg / "blobs.csv", calibration_yaml],

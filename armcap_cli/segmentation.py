@@ -21,7 +21,7 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
-from armcap_cli import body, triangulation
+from armcap_cli import arm_end, body, triangulation
 from armcap_cli.arrays import frozen
 from armcap_cli.blob_prediction import Track2D, in_window, search_window
 from armcap_cli.body_template import (
@@ -31,7 +31,7 @@ from armcap_cli.body_template import (
     head_relative_crop,
     template_changes,
 )
-from armcap_cli.config import SegmentSettings, SkinSettings, Subject
+from armcap_cli.config import AngleLimits, SegmentSettings, SkinSettings, Subject
 from armcap_cli.edge_coverage import coverage_centroid
 from armcap_cli.face_memory import (
     FaceShape,
@@ -331,13 +331,30 @@ def _head_pair(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
     return int(i[k]), int(j[k]), tri.points_mm[k]
 
 
+# A hand pair ends an arm no worse than this below the best of the frame's candidates does
+# (`arm_end.arm_end_scores`; a score is about 1 for a hand at the end of an arm seen whole, 0.5
+# for one over the body, and the hand of hard 1652 beat its shirt's checks by 0.28) ...
+_ARM_END_MARGIN = 0.1
+# ... where the best ends an arm seen off the body: over the head and torso every pair scores
+# about `arm_end.BODY_VALUE`, and what is left to tell them apart is noise (hard 1624: a hand
+# over the face 0.40, a piece of the forehead beside it 0.50).
+_ARM_END_SEEN = arm_end.BODY_VALUE + _ARM_END_MARGIN
+
+
 def _choose_hand(blobs: tuple[SkinBlobs, SkinBlobs], windows, exclude: tuple[int, int],
                  rig: StereoRig, shoulder_mm: np.ndarray, seg: SegmentSettings,
-                 subject: Subject) -> tuple[int, int]:
+                 subject: Subject, ends_arm=None) -> tuple[int, int]:
     """(left blob, right blob) of the hand, (-1, -1) if none: a hand-shaped pair that
     triangulates, within arm's reach of a shoulder in `shoulder_mm` ((3,) or (k, 3): where
     the head might be, each row a shoulder; NaN rows are none), nearest the search windows,
-    or the largest without them."""
+    or the largest without them.
+
+    Given `ends_arm` (hand points (N, 3) -> (N,) scores, `arm_end.arm_end_scores` at this
+    frame) and more than one such pair, where the best score is that of an arm seen off the body
+    (`_ARM_END_SEEN`), only those within `_ARM_END_MARGIN` of it compete, on the windows or on
+    size: a hand-sized skin-coloured check of a shirt is within
+    reach, but no arm ends at it, and a window that holds the hand and a check alike would
+    otherwise keep to whichever lies nearer its centre."""
     cands = []
     for b, win, ex in zip(blobs, windows, exclude, strict=True):
         sel = shape_fits(b, seg.hand) & in_window(b, *win)
@@ -357,6 +374,11 @@ def _choose_hand(blobs: tuple[SkinBlobs, SkinBlobs], windows, exclude: tuple[int
     if not ok.any():
         return -1, -1
     tracked = windows[0][0] is not None or windows[1][0] is not None
+    if ends_arm is not None and ok.sum() > 1:
+        ends = np.full(len(ok), np.nan)
+        ends[ok] = ends_arm(tri.points_mm[ok])
+        if np.isfinite(ends).any() and np.nanmax(ends) >= _ARM_END_SEEN:
+            ok &= ends >= np.nanmax(ends) - _ARM_END_MARGIN
     cost = (_window_cost(uv_l, windows[0]) + _window_cost(uv_r, windows[1])) if tracked else \
         -(blobs[0].areas_px[i] + blobs[1].areas_px[j])
     k = int(np.argmin(np.where(ok, cost, np.inf)))
@@ -598,10 +620,29 @@ def subject_skin(frame_skin: np.ndarray, background: Background, changed: np.nda
     return frame_skin & ~(background.skin & ~(changed | small[holes]))
 
 
+def _arm_end_test(head_mm: np.ndarray, fg: tuple[np.ndarray, np.ndarray], rig: StereoRig,
+                  seg: SegmentSettings, subject: Subject, limits: AngleLimits):
+    """Hand points (N, 3) -> `arm_end.arm_end_scores` of this frame, for a head at `head_mm`;
+    the whole-image silhouettes are made on first use (only frames with more than one hand
+    candidate pay for them)."""
+    size = rig.image_size_px
+    shoulder = body.shoulder_from_head(head_mm, subject)
+    sils: list[np.ndarray] = []
+
+    def ends_arm(hands_mm: np.ndarray) -> np.ndarray:
+        if not sils:
+            sils.extend(arm_silhouette(f, body_area_mask(head_mm, subject, rig.camera(cam), size,
+                                                         margin_px=seg.body_mask_margin_px),
+                                       (0, 0, *size)) for f, cam in zip(fg, CAMERAS, strict=True))
+        return arm_end.arm_end_scores(shoulder, hands_mm, head_mm, (sils[0], sils[1]), rig,
+                                      subject, limits)
+    return ends_arm
+
+
 def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                   backgrounds: tuple[Background, Background], rig: StereoRig,
-                  state: SegmentState, *, settings: SegmentSettings, subject: Subject
-                  ) -> tuple[FrameSegmentation, SegmentState]:
+                  state: SegmentState, *, settings: SegmentSettings, subject: Subject,
+                  limits: AngleLimits | None = None) -> tuple[FrameSegmentation, SegmentState]:
     """Segment one stereo pair: head and hand blobs, their 3-D points, arm silhouettes.
 
     Parameters
@@ -618,6 +659,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         What the previous frame left; `SegmentState()` for the first.
     settings, subject
         `Settings.segment` and `Settings.subject`.
+    limits : AngleLimits, optional
+        `Settings.track.limits` (Table 1): with them, of several hand candidates only those
+        that end an arm a legal pose reaches compete (`_choose_hand`); without them every pair
+        within reach does.
 
     Returns
     -------
@@ -679,14 +724,16 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         (b.areas_px >= seg.hand.min_area_px) & in_window(b, *win)
         & (np.arange(len(b)) != ex))) for b, win, ex in zip(blobs, hand_win, not_hand,
                                                              strict=True))
-    di, dj = _choose_hand(own_blobs, hand_win, not_hand, rig, shoulder, seg, subject)
+    ends_arm = None if limits is None or not np.all(np.isfinite(ref_head)) else \
+        _arm_end_test(ref_head, fg, rig, seg, subject, limits)
+    di, dj = _choose_hand(own_blobs, hand_win, not_hand, rig, shoulder, seg, subject, ends_arm)
     if min(di, dj) < 0:
         # The grid's centre of a hand it cut (edge-on, or speckled before a panel) can be 15
         # px off its pixels', and the pair then out of reach or off the epipolar line; a
         # small hand's area in the grid's cells can be below the least a hand's may be.
         di, dj = _choose_hand(tuple(_pixel_centred(b, win, ex, seg) for b, win, ex in
                                     zip(own_blobs, hand_win, not_hand, strict=True)),
-                              hand_win, not_hand, rig, shoulder, seg, subject)
+                              hand_win, not_hand, rig, shoulder, seg, subject, ends_arm)
     hand_blobs, on_face = own_blobs, False
     if min(di, dj) < 0 and seg.hand_on_face and seg.body_template \
             and np.all(np.isfinite(head_mm)):
@@ -694,7 +741,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                                       else head_mm, state.body_templates, rig, seg, subject,
                                       state.face_shapes)
         if off_face is not None:
-            si, sj = _choose_hand(off_face, hand_win, (-1, -1), rig, shoulder, seg, subject)
+            si, sj = _choose_hand(off_face, hand_win, (-1, -1), rig, shoulder, seg, subject,
+                                  ends_arm)
             # Only a whole hand: a piece of it, or one with pieces of the face, is no hand;
             # a hand partly hidden by the face is whole where its own outline is.
             if min(si, sj) >= 0 and all(

@@ -333,3 +333,16 @@ def test_dump_config_round_trips(tmp_path):
     # Fed back as --config it reproduces the same settings.
     again = load_config(_config_file(tmp_path, text)).settings
     assert again == resolved.settings
+
+
+def test_a_stage_key_can_hash_one_part_of_a_section():
+    # Segmentation depends on Table 1 (a hand must end a legal arm) but on no other track
+    # setting: its key holds `track.limits` alone, so the tracker's own settings leave it be.
+    base = load_config().section("segment", "track.limits")
+    assert set(base) == {"segment", "track.limits"}
+    assert base["track.limits"]["theta_e_deg"] == [0, 145]
+    other = load_config(overrides=["track.alpha_step_deg=4"]).section("segment", "track.limits")
+    assert other == base
+    flexed = load_config(overrides=["track.limits.theta_e_deg=[0, 150]"]).section(
+        "segment", "track.limits")
+    assert flexed != base

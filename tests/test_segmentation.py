@@ -14,6 +14,7 @@ from conftest import write_image
 
 from armcap_cli import (
     blob_prediction,
+    body,
     body_template,
     face_memory,
     foreground,
@@ -234,7 +235,8 @@ def test_a_learnt_box_is_forgotten_after_frames_without_a_head(settings, rig) ->
         assert state.skin_boxes[0] is not None
         _, state = segmentation.segment_frame(k, (bg, bg), backgrounds, rig, state,
                                               settings=settings.segment,
-                                              subject=settings.subject)
+                                              subject=settings.subject,
+                                              limits=settings.track.limits)
         assert state.headless == k + 1
     assert state.skin_boxes == (None, None)
 
@@ -311,7 +313,8 @@ def _segment_person(rig, settings, head_mm, hand_mm, frames: int, dress):
                                 hand_mm(k) if callable(hand_mm) else hand_mm, face_mm=40.0)
         dress(k, images)
         res, state = segmentation.segment_frame(k, images, backgrounds, rig, state,
-                                                settings=seg, subject=settings.subject)
+                                                settings=seg, subject=settings.subject,
+                                                limits=settings.track.limits)
         results.append(res)
     return results, state
 
@@ -357,7 +360,8 @@ def test_a_head_seen_in_one_view_stays_the_head_before_the_views_ever_agree(sett
     for k in range(6):
         frames = _person_frames(rig, settings, head, hand, faces=(True, k == 0))
         res, state = segmentation.segment_frame(k, frames, backgrounds, rig, state,
-                                                settings=seg, subject=settings.subject)
+                                                settings=seg, subject=settings.subject,
+                                                limits=settings.track.limits)
         run.append(res)
     assert np.linalg.norm(run[0].head_mm - head) < 20.0
     assert run[-1].windows[1][0][1] > 100.0   # the right view's window has grown past the hand
@@ -532,7 +536,8 @@ def _segment_first_frame(frames, rig, settings) -> segmentation.FrameSegmentatio
     backgrounds = segmentation.prepare_backgrounds((bg, bg), settings.segment)
     res, _ = segmentation.segment_frame(0, tuple(frames), backgrounds, rig,
                                         segmentation.SegmentState(), settings=settings.segment,
-                                        subject=settings.subject)
+                                        subject=settings.subject,
+                                        limits=settings.track.limits)
     return res
 
 
@@ -1748,28 +1753,37 @@ def test_settings_schema_knows_the_new_keys() -> None:
         assert k in keys
 
 
+def _frozen_frame(name: str, frame: int):
+    """A one-frame session of tests/data/NAME (see its SOURCE.md): its settings, the stereo
+    pair, the prepared backgrounds, the rendering rig and the frame's true joints (name ->
+    (3,) mm)."""
+    import csv
+
+    from armcap_cli.session import open_session, read_background, read_image
+
+    root = Path(__file__).parent / "data" / name
+    s = config_mod.load_config(session_yaml=root / "session.yaml").settings
+    frames = tuple(read_image(root / "frames" / cam / f"{frame:06d}.jpg")
+                   for cam in segmentation.CAMERAS)
+    backgrounds = segmentation.prepare_backgrounds(
+        tuple(read_background(open_session(root), (640, 480))), s.segment)
+    with open(root / "ground_truth.csv", encoding="utf-8") as f:
+        row = next(csv.DictReader(f))
+    truth = {j: np.array([float(row[f"{j}_{a}"]) for a in "xyz"])
+             for j in ("head", "shoulder", "elbow", "hand")}
+    return s, frames, backgrounds, read_rig(root / "truth" / "cameras.yaml"), truth
+
+
 def test_a_hand_the_grid_cut_is_paired_on_its_pixels_centres(settings) -> None:
     # Hard 1639, frame 17 (tests/data/hard1639_frame17/SOURCE.md): the grid keeps half of an
     # edge-on hand in the left view, its centre 14 px off, and the pair lies beyond the arm's
     # reach. Paired on the centres of the blobs' full-resolution pixels, as the hand's will be
     # measured, it is in reach, and the hand is found.
-    import csv
-
-    from armcap_cli.session import open_session, read_background, read_image
-
-    root = Path(__file__).parent / "data" / "hard1639_frame17"
-    s = config_mod.load_config(session_yaml=root / "session.yaml").settings
-    frames = tuple(read_image(root / "frames" / cam / "000017.jpg")
-                   for cam in segmentation.CAMERAS)
-    backgrounds = segmentation.prepare_backgrounds(
-        tuple(read_background(open_session(root), (640, 480))), s.segment)
-    rig = read_rig(root / "truth" / "cameras.yaml")
+    s, frames, backgrounds, rig, truth = _frozen_frame("hard1639_frame17", 17)
     res, _ = segmentation.segment_frame(17, frames, backgrounds, rig, segmentation.SegmentState(),
-                                        settings=s.segment, subject=s.subject)
-    with open(root / "ground_truth.csv", encoding="utf-8") as f:
-        truth = next(csv.DictReader(f))
-    hand = np.array([float(truth[f"hand_{a}"]) for a in "xyz"])
-    head = np.array([float(truth[f"head_{a}"]) for a in "xyz"])
+                                        settings=s.segment, subject=s.subject,
+                                        limits=s.track.limits)
+    hand, head = truth["hand"], truth["head"]
     assert np.linalg.norm(res.head_mm - head) < 20.0
     assert all(v.hand_blob >= 0 for v in res.views)
     assert np.linalg.norm(res.hand_mm - hand) < 30.0
@@ -1802,3 +1816,59 @@ def test_a_small_hand_is_found_whichever_way_the_grid_falls_on_it(settings, rig,
         assert res.views[c].hand_blob >= 0, c
         assert res.views[c].hand_area_px == xs.size
         assert res.views[c].hand_px == pytest.approx([xs.mean(), ys.mean()], abs=0.3)
+
+
+def test_a_hand_among_skin_coloured_checks_is_the_one_an_arm_ends_at(settings) -> None:
+    # Hard 1652, frame 0 (tests/data/hard1652_frame0/SOURCE.md): a shirt of hand-sized,
+    # skin-coloured checks offers 27 hand-shaped pairs within reach of the shoulder. Without a
+    # search window the largest was the hand, a check at the shoulder. The hand is the pair
+    # at which a legal arm lying on the arm silhouette ends (`arm_end`).
+    s, frames, backgrounds, rig, truth = _frozen_frame("hard1652_frame0", 0)
+    hand = truth["hand"]
+    errors = {}
+    for name, limits in (("arm", s.track.limits), ("largest", None)):
+        res, _ = segmentation.segment_frame(0, frames, backgrounds, rig,
+                                            segmentation.SegmentState(), settings=s.segment,
+                                            subject=s.subject, limits=limits)
+        errors[name] = float(np.linalg.norm(res.hand_mm - hand))
+    assert errors["arm"] < 30.0
+    assert errors["largest"] > 300.0   # the rule without the arm: a check
+
+
+def test_a_hand_window_holding_a_check_too_keeps_to_the_hand_an_arm_ends_at(settings, rig
+                                                                            ) -> None:
+    # Tracked, the hand window's nearest pair wins. A check of the shirt nearer the window's
+    # centre than the hand, which moved, is no hand where an arm ends at the hand and not at
+    # it: the arm test holds in the window too, or the window would stay on the check.
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [250.0, 250.0, -100.0]
+    check = head + [200.0, 150.0, -60.0]
+
+    def paint(img, camera):
+        _paint_face(img, camera, head)
+        for point in (hand, check):
+            cv2.circle(img, tuple(int(round(t)) for t in camera.project(point[None])[0]), 11,
+                       SKIN_BGR, -1)
+
+    frames, _ = _painted_rooms(rig, head, settings, paint)
+    res = _segment_first_frame(frames, rig, settings)
+    blobs = res.blobs
+    centres = [rig.camera(cam).project(check[None])[0] for cam in segmentation.CAMERAS]
+    windows = tuple((c, 80.0) for c in centres)
+    exclude = tuple(v.head_blob for v in res.views)
+    shoulder = body.shoulder_from_head(head, settings.subject)
+
+    def ends_arm(points_mm):   # an arm ends at the hand, none at the check
+        return np.where(np.linalg.norm(points_mm - hand, axis=1) < 40.0, 0.95, 0.45)
+
+    def chosen(test):
+        i, j = segmentation._choose_hand(blobs, windows, exclude, rig, shoulder,
+                                         settings.segment, settings.subject, test)
+        uv = blobs[0].centroids_px[i]
+        return float(np.linalg.norm(uv - rig.camera("left").project(hand[None])[0]))
+
+    assert chosen(ends_arm) < 3.0
+    assert chosen(None) > 20.0   # nearest the window's centre: the check
+

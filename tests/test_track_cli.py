@@ -55,6 +55,16 @@ def test_second_run_is_up_to_date_and_a_track_setting_reruns_only_track(tracked:
     assert "triangulated" in text and "tracked: " in text and "segmented" not in text
 
 
+def test_table_1_reruns_segmentation_too(tracked: Path) -> None:
+    # Segmentation tells the hand among look-alikes by the legal arm that ends at it
+    # (`arm_end`): the joint limits are among its inputs, the tracker's other settings are not
+    # (see the test above). Its blobs come out the same here, so triangulation, keyed on them,
+    # stays up to date.
+    text = pipeline.track_session(tracked, quiet=True,
+                                  overrides=["track.limits.theta_e_deg=[0, 150]"])
+    assert "segmented" in text and "tracked: " in text and "triangulated" not in text
+
+
 def test_the_stereo_cue_off_reruns_only_track_and_changes_the_poses(tracked: Path) -> None:
     before = read_csv_trajectory(tracked / "armcap" / "trajectory.csv")
     off = ["track.photo_weight=0"]
