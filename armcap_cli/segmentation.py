@@ -492,7 +492,8 @@ def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.
                        rig: StereoRig, seg: SegmentSettings, subject: Subject,
                        faces: tuple[FaceShape | None, FaceShape | None] = (None, None)
                        ) -> tuple[SkinBlobs, SkinBlobs] | None:
-    """Each view's skin blobs with the face taken out; None until both body templates are known.
+    """Each view's skin blobs with the face taken out; None while a view has neither its body
+    template learnt nor its face's shape remembered.
 
     A hand in front of the face, or touching it, is one skin blob with it. The face lies within
     the projected head (grown by `_FACE_MARGIN_PX`) and, where a view's `faces` shape is known
@@ -502,22 +503,29 @@ def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.
     the face's remembered skin away from that is surely the face. Between them, a hand over the
     face looks much like it: the split follows the image's edges (`face_of_merged_skin`). What
     is left of the skin mask is labelled again: the hand, and whatever skin is not the face.
+    Before the template knows the face (five crops, a crop every third frame) no skin is known
+    to have changed, and the face's shape alone takes it out: hard 1648 starts with the hand
+    beside the face, one blob with it in the right view in frames 7 and 8.
     """
     out = []
     size = rig.image_size_px
     for c, cam in enumerate(CAMERAS):
         template = templates[c]
-        if template.box_px is None or len(template.crops) < _TEMPLATE_MIN_CROPS:
+        ready = template.box_px is not None and len(template.crops) >= _TEMPLATE_MIN_CROPS
+        if not ready and faces[c] is None:
             return None
         camera = rig.camera(cam)
         anchor = camera.project(np.asarray(head_mm, float)[None])[0]
         face = body_part_mask(head_mm, subject, camera, size, "head", margin_px=_FACE_MARGIN_PX)
         if faces[c] is not None:
             face &= face_shape_mask(faces[c], anchor, size, margin_px=_FACE_MARGIN_PX)
-        crop = head_relative_crop(grey_half(frames_bgr[c]), anchor, template.box_px)
-        change = template_changes(crop, anchor, face, template,
-                                  threshold=seg.body_change_threshold,
-                                  min_crops=_TEMPLATE_MIN_CROPS)
+        if ready:
+            crop = head_relative_crop(grey_half(frames_bgr[c]), anchor, template.box_px)
+            change = template_changes(crop, anchor, face, template,
+                                      threshold=seg.body_change_threshold,
+                                      min_crops=_TEMPLATE_MIN_CROPS)
+        else:
+            change = np.zeros(size[::-1], bool)
         if change is None:
             return None
         skin = blobs[c].mask

@@ -1872,3 +1872,29 @@ def test_a_hand_window_holding_a_check_too_keeps_to_the_hand_an_arm_ends_at(sett
     assert chosen(ends_arm) < 3.0
     assert chosen(None) > 20.0   # nearest the window's centre: the check
 
+
+def test_a_hand_meeting_the_face_in_one_view_before_the_templates_know_the_face_is_found(
+        settings, rig) -> None:
+    # Hard 1648 starts with the hand raised beside the face; in frames 7 and 8 it touches the
+    # face in the right view (one blob) and is apart in the left. The body templates learn the
+    # face from a crop every third frame and know it after five (frame 12), and until then the
+    # face was not taken out of the merged blob: no hand. The face's own shape, remembered
+    # from the frames both views agreed on it, is enough to take it out.
+    head = np.array([0.0, -150.0, 1800.0])
+
+    def hand(k):
+        return head + ([200.0, 50.0, -500.0] if k < 7 else [120.0, 50.0, -500.0])
+
+    def apart(k, images):
+        pass
+
+    results, state = _segment_person(rig, settings, head, hand, 8, apart)
+    right = rig.camera("right")
+    face_r, hand_r = (right.project(np.asarray(X)[None])[0] for X in (head, hand(7)))
+    assert np.linalg.norm(face_r - hand_r) < 18 + _seen_px(right, head, 40.0)[0]  # touching
+    assert all(min(v.hand_blob for v in r.views) >= 0 for r in results[:7])
+    assert state.face_shapes[1] is not None
+    last = results[7]
+    assert min(v.hand_blob for v in last.views) >= 0
+    assert np.linalg.norm(last.hand_mm - hand(7)) < 30.0
+    assert np.linalg.norm(last.head_mm - head) < 15.0
