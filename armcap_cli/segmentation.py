@@ -385,6 +385,31 @@ def _choose_hand(blobs: tuple[SkinBlobs, SkinBlobs], windows, exclude: tuple[int
     return int(i[k]), int(j[k])
 
 
+def _arm_end_elsewhere(blobs: tuple[SkinBlobs, SkinBlobs], chosen: tuple[int, int],
+                       exclude: tuple[int, int], rig: StereoRig, shoulder_mm: np.ndarray,
+                       seg: SegmentSettings, subject: Subject, ends_arm) -> tuple[int, int]:
+    """`chosen`, the pair the hand windows gave, or one anywhere in the image that ends an arm
+    seen off the body (`_ARM_END_SEEN`) by `_ARM_END_MARGIN` better, where `chosen` does not
+    end one so: a window that settled on a skin-coloured check of the shirt finds it again
+    in every frame, never misses, and so never grows back to the whole image (hard 1652 at
+    downsample 4: 70 frames on one check while the hand moved about)."""
+    def score(i: int, j: int) -> float:
+        tri = triangulation.triangulate(blobs[0].centroids_px[[i]], blobs[1].centroids_px[[j]],
+                                        rig, refine=False)
+        v = float(ends_arm(tri.points_mm)[0])
+        return v if np.isfinite(v) else -np.inf
+
+    here = score(*chosen)
+    if here >= _ARM_END_SEEN:
+        return chosen
+    anywhere = ((None, 0.0), (None, 0.0))
+    other = _choose_hand(blobs, anywhere, exclude, rig, shoulder_mm, seg, subject, ends_arm)
+    if min(other) < 0 or other == chosen:
+        return chosen
+    there = score(*other)
+    return other if there >= max(_ARM_END_SEEN, here + _ARM_END_MARGIN) else chosen
+
+
 def _pixel_centred(blobs: SkinBlobs, window: tuple[np.ndarray | None, float], exclude: int,
                    seg: SegmentSettings) -> SkinBlobs:
     """`blobs` with the centroid and area of each blob in `window` (but `exclude`) that could
@@ -735,6 +760,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     ends_arm = None if limits is None or not np.all(np.isfinite(ref_head)) else \
         _arm_end_test(ref_head, fg, rig, seg, subject, limits)
     di, dj = _choose_hand(own_blobs, hand_win, not_hand, rig, shoulder, seg, subject, ends_arm)
+    if min(di, dj) >= 0 and ends_arm is not None \
+            and (hand_win[0][0] is not None or hand_win[1][0] is not None):
+        di, dj = _arm_end_elsewhere(own_blobs, (di, dj), not_hand, rig, shoulder, seg, subject,
+                                    ends_arm)
     if min(di, dj) < 0:
         # The grid's centre of a hand it cut (edge-on, or speckled before a panel) can be 15
         # px off its pixels', and the pair then out of reach or off the epipolar line; a

@@ -1873,6 +1873,56 @@ def test_a_hand_window_holding_a_check_too_keeps_to_the_hand_an_arm_ends_at(sett
     assert chosen(None) > 20.0   # nearest the window's centre: the check
 
 
+def test_a_hand_window_settled_on_a_check_lets_go_of_it_for_an_arm_that_ends_elsewhere(
+        settings, rig) -> None:
+    # A window holding only a check of the shirt finds it in every frame, so it never misses
+    # and never grows back to the whole image (hard 1652 at downsample 4: 70 frames on one
+    # check). Where no arm seen off the body ends at the window's pair, a pair anywhere in the
+    # image at which one does, clearly better, is the hand; else the window's pair stays.
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [250.0, 250.0, -100.0]
+    check = head + [150.0, 120.0, -60.0]
+
+    def paint(img, camera):
+        _paint_face(img, camera, head)
+        for point in (hand, check):
+            cv2.circle(img, tuple(int(round(t)) for t in camera.project(point[None])[0]), 11,
+                       SKIN_BGR, -1)
+
+    frames, _ = _painted_rooms(rig, head, settings, paint)
+    res = _segment_first_frame(frames, rig, settings)
+    blobs, seg, subject = res.blobs, settings.segment, settings.subject
+    exclude = tuple(v.head_blob for v in res.views)
+    shoulder = body.shoulder_from_head(head, subject)
+    on_check = tuple((rig.camera(cam).project(check[None])[0], 15.0)
+                     for cam in segmentation.CAMERAS)
+    held = segmentation._choose_hand(blobs, on_check, exclude, rig, shoulder, seg, subject)
+    assert min(held) >= 0
+
+    def left_px(pair):
+        return blobs[0].centroids_px[pair[0]]
+
+    assert np.linalg.norm(left_px(held) - rig.camera("left").project(check[None])[0]) < 3.0
+
+    def ends(at_hand, at_check):
+        def ends_arm(points_mm):
+            return np.where(np.linalg.norm(points_mm - hand, axis=1) < 40.0, at_hand, at_check)
+        return ends_arm
+
+    def outcome(at_hand, at_check):
+        pair = segmentation._arm_end_elsewhere(blobs, held, exclude, rig, shoulder, seg,
+                                               subject, ends(at_hand, at_check))
+        return "hand" if pair != held else "check"
+
+    assert outcome(0.95, 0.45) == "hand"
+    assert outcome(0.95, np.nan) == "hand"    # no legal arm ends at the check
+    assert outcome(0.95, 0.70) == "check"     # an arm seen ending at the check too
+    assert outcome(0.55, 0.45) == "check"     # none seen off the body: nothing to go on
+    assert outcome(0.62, 0.58) == "check"     # not clearly better
+
+
 def test_a_hand_meeting_the_face_in_one_view_before_the_templates_know_the_face_is_found(
         settings, rig) -> None:
     # Hard 1648 starts with the hand raised beside the face; in frames 7 and 8 it touches the
