@@ -350,11 +350,12 @@ def _choose_hand(blobs: tuple[SkinBlobs, SkinBlobs], windows, exclude: tuple[int
     or the largest without them.
 
     Given `ends_arm` (hand points (N, 3) -> (N,) scores, `arm_end.arm_end_scores` at this
-    frame) and more than one such pair, where the best score is that of an arm seen off the body
-    (`_ARM_END_SEEN`), only those within `_ARM_END_MARGIN` of it compete, on the windows or on
-    size: a hand-sized skin-coloured check of a shirt is within
-    reach, but no arm ends at it, and a window that holds the hand and a check alike would
-    otherwise keep to whichever lies nearer its centre."""
+    frame, NaN where no legal arm reaches), a pair no legal arm reaches is no hand; and of more
+    than one pair, where the best score is that of an arm seen off the body (`_ARM_END_SEEN`),
+    only those within `_ARM_END_MARGIN` of it compete, on the windows or on size: a hand-sized
+    skin-coloured check of a shirt is within reach, but no arm ends at it, and a window that
+    holds the hand and a check alike would otherwise keep to whichever lies nearer its
+    centre."""
     cands = []
     for b, win, ex in zip(blobs, windows, exclude, strict=True):
         sel = shape_fits(b, seg.hand) & in_window(b, *win)
@@ -374,11 +375,15 @@ def _choose_hand(blobs: tuple[SkinBlobs, SkinBlobs], windows, exclude: tuple[int
     if not ok.any():
         return -1, -1
     tracked = windows[0][0] is not None or windows[1][0] is not None
-    if ends_arm is not None and ok.sum() > 1:
+    if ends_arm is not None:
+        # No legal arm reaches it: no hand (a piece of the face split off as one, hard 1658).
         ends = np.full(len(ok), np.nan)
         ends[ok] = ends_arm(tri.points_mm[ok])
-        if np.isfinite(ends).any() and np.nanmax(ends) >= _ARM_END_SEEN:
+        ok &= np.isfinite(ends)
+        if ok.sum() > 1 and np.nanmax(ends) >= _ARM_END_SEEN:
             ok &= ends >= np.nanmax(ends) - _ARM_END_MARGIN
+        if not ok.any():
+            return -1, -1
     cost = (_window_cost(uv_l, windows[0]) + _window_cost(uv_r, windows[1])) if tracked else \
         -(blobs[0].areas_px[i] + blobs[1].areas_px[j])
     k = int(np.argmin(np.where(ok, cost, np.inf)))
@@ -654,10 +659,12 @@ def subject_skin(frame_skin: np.ndarray, background: Background, changed: np.nda
 
 
 def _arm_end_test(head_mm: np.ndarray, fg: tuple[np.ndarray, np.ndarray], rig: StereoRig,
-                  seg: SegmentSettings, subject: Subject, limits: AngleLimits):
+                  seg: SegmentSettings, subject: Subject, limits: AngleLimits, *,
+                  unreachable_is_no_hand: bool = True):
     """Hand points (N, 3) -> `arm_end.arm_end_scores` of this frame, for a head at `head_mm`;
-    the whole-image silhouettes are made on first use (only frames with more than one hand
-    candidate pay for them)."""
+    the whole-image silhouettes are made on first use. A point no legal arm reaches scores NaN
+    (no hand, `_choose_hand`) if `unreachable_is_no_hand`, else 0: a head not yet measured at
+    full resolution may put the shoulder too far off to tell."""
     size = rig.image_size_px
     shoulder = body.shoulder_from_head(head_mm, subject)
     sils: list[np.ndarray] = []
@@ -667,8 +674,9 @@ def _arm_end_test(head_mm: np.ndarray, fg: tuple[np.ndarray, np.ndarray], rig: S
             sils.extend(arm_silhouette(f, body_area_mask(head_mm, subject, rig.camera(cam), size,
                                                          margin_px=seg.body_mask_margin_px),
                                        (0, 0, *size)) for f, cam in zip(fg, CAMERAS, strict=True))
-        return arm_end.arm_end_scores(shoulder, hands_mm, head_mm, (sils[0], sils[1]), rig,
-                                      subject, limits)
+        scores = arm_end.arm_end_scores(shoulder, hands_mm, head_mm, (sils[0], sils[1]), rig,
+                                        subject, limits)
+        return scores if unreachable_is_no_hand else np.nan_to_num(scores, nan=0.0)
     return ends_arm
 
 
@@ -757,8 +765,13 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         (b.areas_px >= seg.hand.min_area_px) & in_window(b, *win)
         & (np.arange(len(b)) != ex))) for b, win, ex in zip(blobs, hand_win, not_hand,
                                                              strict=True))
-    ends_arm = None if limits is None or not np.all(np.isfinite(ref_head)) else \
-        _arm_end_test(ref_head, fg, rig, seg, subject, limits)
+    # The arm test's head: the last frame's, measured at full resolution, while it is recent;
+    # this frame's pair from the grid's centres can be 100 mm off in depth (easy 1607, frame 0),
+    # too far to say that no legal arm reaches a hand.
+    measured = state.head_frame >= 0 and frame - state.head_frame <= _LAST_HEAD_MAX_AGE
+    arm_head = state.head_mm if measured else ref_head
+    ends_arm = None if limits is None or not np.all(np.isfinite(arm_head)) else \
+        _arm_end_test(arm_head, fg, rig, seg, subject, limits, unreachable_is_no_hand=measured)
     di, dj = _choose_hand(own_blobs, hand_win, not_hand, rig, shoulder, seg, subject, ends_arm)
     if min(di, dj) >= 0 and ends_arm is not None \
             and (hand_win[0][0] is not None or hand_win[1][0] is not None):

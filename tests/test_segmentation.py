@@ -300,10 +300,11 @@ def _sleeve_over_face(image, camera, head_mm, offset: float, *, side: int = 1,
                   SHIRT_BGR, -1)
 
 
-def _segment_person(rig, settings, head_mm, hand_mm, frames: int, dress):
+def _segment_person(rig, settings, head_mm, hand_mm, frames: int, dress, *, arm_test=True):
     """Segment `frames` frames of `_person_frames` (the face 40 mm across, as each view sees
     it) at downsample 4, `dress(k, images)` drawing on frame k's images first: the results
-    and the last state. `hand_mm` may be a function of the frame."""
+    and the last state. `hand_mm` may be a function of the frame. Without `arm_test` no joint
+    limits are given, and a hand no legal left arm reaches is still a hand."""
     bg = _image(480, 640)
     seg = replace(settings.segment, downsample=4)
     backgrounds = segmentation.prepare_backgrounds((bg, bg), seg)
@@ -314,7 +315,7 @@ def _segment_person(rig, settings, head_mm, hand_mm, frames: int, dress):
         dress(k, images)
         res, state = segmentation.segment_frame(k, images, backgrounds, rig, state,
                                                 settings=seg, subject=settings.subject,
-                                                limits=settings.track.limits)
+                                                limits=settings.track.limits if arm_test else None)
         results.append(res)
     return results, state
 
@@ -412,7 +413,10 @@ def test_a_face_the_arm_hides_a_side_of_before_the_views_ever_agree_keeps_its_ce
     def sleeve(k, images):
         _sleeve_over_face(images[1], rig.camera("right"), head, 0.45, side=side)
 
-    results, state = _segment_person(rig, settings, head, hand, 6, sleeve)
+    # Mirrored, the left hand raised beside the face's far side is where no legal left arm
+    # reaches (stretched across, it would pass through the head and break Table 1), so no hand
+    # to the arm test; that test is not what this one is about.
+    results, state = _segment_person(rig, settings, head, hand, 6, sleeve, arm_test=side > 0)
     for k, res in enumerate(results):
         assert res.views[0].hand_blob >= 0 and res.views[1].hand_blob >= 0, k
         assert np.linalg.norm(res.head_mm - head) < 10.0, (k, res.head_mm - head)
@@ -1871,6 +1875,18 @@ def test_a_hand_window_holding_a_check_too_keeps_to_the_hand_an_arm_ends_at(sett
 
     assert chosen(ends_arm) < 3.0
     assert chosen(None) > 20.0   # nearest the window's centre: the check
+
+    # A pair no legal arm reaches is no hand, even alone: hard 1658 took a piece of the face
+    # split off the merged blob for the hand, 400-470 mm off, for 14 frames.
+    def no_arm_reaches_it(points_mm):
+        return np.where(np.linalg.norm(points_mm - hand, axis=1) < 40.0, np.nan, 0.45)
+
+    on_hand = tuple((rig.camera(cam).project(hand[None])[0], 15.0)
+                    for cam in segmentation.CAMERAS)
+    assert segmentation._choose_hand(blobs, on_hand, exclude, rig, shoulder, settings.segment,
+                                     settings.subject, no_arm_reaches_it) == (-1, -1)
+    assert min(segmentation._choose_hand(blobs, on_hand, exclude, rig, shoulder,
+                                         settings.segment, settings.subject)) >= 0
 
 
 def test_a_hand_window_settled_on_a_check_lets_go_of_it_for_an_arm_that_ends_elsewhere(
