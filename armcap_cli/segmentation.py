@@ -662,21 +662,33 @@ def _arm_end_test(head_mm: np.ndarray, fg: tuple[np.ndarray, np.ndarray], rig: S
                   seg: SegmentSettings, subject: Subject, limits: AngleLimits, *,
                   unreachable_is_no_hand: bool = True):
     """Hand points (N, 3) -> `arm_end.arm_end_scores` of this frame, for a head at `head_mm`;
-    the whole-image silhouettes are made on first use. A point no legal arm reaches scores NaN
-    (no hand, `_choose_hand`) if `unreachable_is_no_hand`, else 0: a head not yet measured at
-    full resolution may put the shoulder too far off to tell."""
+    the whole-image silhouettes are made on first use, and each point is scored once (the
+    pair `_choose_hand` chose is weighed again by `_arm_end_elsewhere`, and the retries see the
+    same pairs). A point no legal arm reaches scores NaN (no hand, `_choose_hand`) if
+    `unreachable_is_no_hand`, else 0: a head not yet measured at full resolution may put the
+    shoulder too far off to tell."""
     size = rig.image_size_px
     shoulder = body.shoulder_from_head(head_mm, subject)
     sils: list[np.ndarray] = []
+    scored: dict[bytes, float] = {}
 
     def ends_arm(hands_mm: np.ndarray) -> np.ndarray:
-        if not sils:
-            sils.extend(arm_silhouette(f, body_area_mask(head_mm, subject, rig.camera(cam), size,
-                                                         margin_px=seg.body_mask_margin_px),
-                                       (0, 0, *size)) for f, cam in zip(fg, CAMERAS, strict=True))
-        scores = arm_end.arm_end_scores(shoulder, hands_mm, head_mm, (sils[0], sils[1]), rig,
-                                        subject, limits)
-        return scores if unreachable_is_no_hand else np.nan_to_num(scores, nan=0.0)
+        keys = [np.round(np.asarray(p, np.float64), 3).tobytes()
+                for p in np.asarray(hands_mm).reshape(-1, 3)]
+        new = [k for k, key in enumerate(keys) if key not in scored]
+        if new:
+            if not sils:
+                sils.extend(arm_silhouette(f, body_area_mask(head_mm, subject, rig.camera(cam),
+                                                             size,
+                                                             margin_px=seg.body_mask_margin_px),
+                                           (0, 0, *size))
+                            for f, cam in zip(fg, CAMERAS, strict=True))
+            points = np.asarray(hands_mm, np.float64).reshape(-1, 3)[new]
+            scores = arm_end.arm_end_scores(shoulder, points, head_mm, (sils[0], sils[1]), rig,
+                                            subject, limits)
+            scored.update((keys[k], float(v)) for k, v in zip(new, scores, strict=True))
+        out = np.array([scored[key] for key in keys])
+        return out if unreachable_is_no_hand else np.nan_to_num(out, nan=0.0)
     return ends_arm
 
 

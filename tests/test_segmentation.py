@@ -1839,16 +1839,15 @@ def test_a_hand_among_skin_coloured_checks_is_the_one_an_arm_ends_at(settings) -
     assert errors["largest"] > 300.0   # the rule without the arm: a check
 
 
-def test_a_hand_window_holding_a_check_too_keeps_to_the_hand_an_arm_ends_at(settings, rig
-                                                                            ) -> None:
-    # Tracked, the hand window's nearest pair wins. A check of the shirt nearer the window's
-    # centre than the hand, which moved, is no hand where an arm ends at the hand and not at
-    # it: the arm test holds in the window too, or the window would stay on the check.
+def _a_hand_and_a_check(rig, settings, check_from_head_mm):
+    """Frame 0 of a painted session: the face, a hand disc and a hand-sized check of the shirt
+    at `check_from_head_mm` from the head. (hand, check, blobs, the head's blob per view, the
+    shoulder), mm and blob indices."""
     import cv2
 
     head = np.array([0.0, -150.0, 1800.0])
     hand = head + [250.0, 250.0, -100.0]
-    check = head + [200.0, 150.0, -60.0]
+    check = head + np.asarray(check_from_head_mm, float)
 
     def paint(img, camera):
         _paint_face(img, camera, head)
@@ -1858,14 +1857,27 @@ def test_a_hand_window_holding_a_check_too_keeps_to_the_hand_an_arm_ends_at(sett
 
     frames, _ = _painted_rooms(rig, head, settings, paint)
     res = _segment_first_frame(frames, rig, settings)
-    blobs = res.blobs
+    return (hand, check, res.blobs, tuple(v.head_blob for v in res.views),
+            body.shoulder_from_head(head, settings.subject))
+
+
+def _ends_at(hand_mm, at_hand: float, elsewhere: float):
+    """A stand-in for `arm_end` scores: `at_hand` within 40 mm of the hand, else `elsewhere`."""
+    def ends_arm(points_mm):
+        return np.where(np.linalg.norm(points_mm - hand_mm, axis=1) < 40.0, at_hand, elsewhere)
+    return ends_arm
+
+
+def test_a_hand_window_holding_a_check_too_keeps_to_the_hand_an_arm_ends_at(settings, rig
+                                                                            ) -> None:
+    # Tracked, the hand window's nearest pair wins. A check of the shirt nearer the window's
+    # centre than the hand, which moved, is no hand where an arm ends at the hand and not at
+    # it: the arm test holds in the window too, or the window would stay on the check.
+    hand, check, blobs, exclude, shoulder = _a_hand_and_a_check(rig, settings,
+                                                                 [200.0, 150.0, -60.0])
     centres = [rig.camera(cam).project(check[None])[0] for cam in segmentation.CAMERAS]
     windows = tuple((c, 80.0) for c in centres)
-    exclude = tuple(v.head_blob for v in res.views)
-    shoulder = body.shoulder_from_head(head, settings.subject)
-
-    def ends_arm(points_mm):   # an arm ends at the hand, none at the check
-        return np.where(np.linalg.norm(points_mm - hand, axis=1) < 40.0, 0.95, 0.45)
+    ends_arm = _ends_at(hand, 0.95, 0.45)   # an arm ends at the hand, none at the check
 
     def chosen(test):
         i, j = segmentation._choose_hand(blobs, windows, exclude, rig, shoulder,
@@ -1878,8 +1890,7 @@ def test_a_hand_window_holding_a_check_too_keeps_to_the_hand_an_arm_ends_at(sett
 
     # A pair no legal arm reaches is no hand, even alone: hard 1658 took a piece of the face
     # split off the merged blob for the hand, 400-470 mm off, for 14 frames.
-    def no_arm_reaches_it(points_mm):
-        return np.where(np.linalg.norm(points_mm - hand, axis=1) < 40.0, np.nan, 0.45)
+    no_arm_reaches_it = _ends_at(hand, np.nan, 0.45)
 
     on_hand = tuple((rig.camera(cam).project(hand[None])[0], 15.0)
                     for cam in segmentation.CAMERAS)
@@ -1895,23 +1906,9 @@ def test_a_hand_window_settled_on_a_check_lets_go_of_it_for_an_arm_that_ends_els
     # and never grows back to the whole image (hard 1652 at downsample 4: 70 frames on one
     # check). Where no arm seen off the body ends at the window's pair, a pair anywhere in the
     # image at which one does, clearly better, is the hand; else the window's pair stays.
-    import cv2
-
-    head = np.array([0.0, -150.0, 1800.0])
-    hand = head + [250.0, 250.0, -100.0]
-    check = head + [150.0, 120.0, -60.0]
-
-    def paint(img, camera):
-        _paint_face(img, camera, head)
-        for point in (hand, check):
-            cv2.circle(img, tuple(int(round(t)) for t in camera.project(point[None])[0]), 11,
-                       SKIN_BGR, -1)
-
-    frames, _ = _painted_rooms(rig, head, settings, paint)
-    res = _segment_first_frame(frames, rig, settings)
-    blobs, seg, subject = res.blobs, settings.segment, settings.subject
-    exclude = tuple(v.head_blob for v in res.views)
-    shoulder = body.shoulder_from_head(head, subject)
+    hand, check, blobs, exclude, shoulder = _a_hand_and_a_check(rig, settings,
+                                                                 [150.0, 120.0, -60.0])
+    seg, subject = settings.segment, settings.subject
     on_check = tuple((rig.camera(cam).project(check[None])[0], 15.0)
                      for cam in segmentation.CAMERAS)
     held = segmentation._choose_hand(blobs, on_check, exclude, rig, shoulder, seg, subject)
@@ -1922,14 +1919,9 @@ def test_a_hand_window_settled_on_a_check_lets_go_of_it_for_an_arm_that_ends_els
 
     assert np.linalg.norm(left_px(held) - rig.camera("left").project(check[None])[0]) < 3.0
 
-    def ends(at_hand, at_check):
-        def ends_arm(points_mm):
-            return np.where(np.linalg.norm(points_mm - hand, axis=1) < 40.0, at_hand, at_check)
-        return ends_arm
-
     def outcome(at_hand, at_check):
         pair = segmentation._arm_end_elsewhere(blobs, held, exclude, rig, shoulder, seg,
-                                               subject, ends(at_hand, at_check))
+                                               subject, _ends_at(hand, at_hand, at_check))
         return "hand" if pair != held else "check"
 
     assert outcome(0.95, 0.45) == "hand"
