@@ -95,6 +95,7 @@ class SkinSettings:
     adapt_to_face: bool = _spec("true or false")
     adapt_max_widening: float = _spec("a chromaticity in [0, 0.2]", 0.0, 0.2)
     adapt_margin: float = _spec("a chromaticity in [0, 0.2]", 0.0, 0.2)
+    adapt_to_clothes: bool = _spec("true or false")
 
 
 @dataclass(frozen=True)

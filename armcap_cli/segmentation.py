@@ -31,6 +31,7 @@ from armcap_cli.body_template import (
     head_relative_crop,
     template_changes,
 )
+from armcap_cli.clothes_colour import SubjectColours, clothes_cells, learnt
 from armcap_cli.config import AngleLimits, SegmentSettings, SkinSettings, Subject
 from armcap_cli.edge_coverage import coverage_centroid
 from armcap_cli.face_memory import (
@@ -77,6 +78,8 @@ from armcap_cli.skin_blobs import (
 from armcap_cli.skin_colour import (
     balance_gains,
     box_settings,
+    clothes_colours,
+    face_colours,
     face_skin_box,
     room_colours,
     room_skin_mask,
@@ -119,6 +122,8 @@ class SegmentState:
     head_frame: int = -1   # the frame of `head_mm`
     # Per camera (r_min, r_max, g_min, g_max) learnt from the subject's face, None = the default.
     skin_boxes: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
+    # Per camera the face's and the clothes' colours (see `clothes_colour`), None = not seen.
+    colours: tuple[SubjectColours | None, SubjectColours | None] = (None, None)
     # Per camera the learnt look of the head/torso area (see `body_changes`).
     body_templates: tuple[BodyTemplate, BodyTemplate] = (BodyTemplate(), BodyTemplate())
     # Per camera the face's area (px) in the last frames where the two views agreed on it (see
@@ -692,6 +697,41 @@ def _arm_end_test(head_mm: np.ndarray, fg: tuple[np.ndarray, np.ndarray], rig: S
     return ends_arm
 
 
+# Clothes colours are learnt away from the hand: not within this of its 3-D point (a hand's
+# centre is some 100 mm from its fingertips), in each view.
+_HAND_CLEAR_MM = 150.0
+
+
+def _colours_learnt(colours: list, frames_bgr, backgrounds, blobs, head_idx, head_mm: np.ndarray,
+                    hand_mm: np.ndarray, changed, on_body, rig: StereoRig, seg: SegmentSettings,
+                    subject: Subject) -> list:
+    """Each view's face and clothes colours (`clothes_colour.SubjectColours`) moved towards
+    this frame's: the face is the head blob's skin (`face_colours`), the clothes the torso's
+    pixels that changed from the empty room, less the arm in front of the body (`on_body`, the
+    body template's change, where known) and the surroundings of the hand. A hand left in the
+    clothes would teach that its own shaded rim is the shirt's, lose that rim, be found
+    smaller and teach more of itself next frame."""
+    out = list(colours)
+    size = rig.image_size_px
+    for c, cam in enumerate(CAMERAS):
+        camera = rig.camera(cam)
+        gain = backgrounds[c].gain_bgr
+        face_rg = face_colours(frames_bgr[c], gain, blobs[c].bboxes_px[head_idx[c]], changed[c],
+                               seg.skin)
+        clothes = body_part_mask(head_mm, subject, camera, size, "torso") & changed[c]
+        if on_body[c] is not None:
+            clothes &= ~on_body[c]
+        if np.all(np.isfinite(hand_mm)):
+            (u, v), z = camera.project(hand_mm[None])[0], camera.depth_mm(hand_mm[None])[0]
+            radius = camera.K[0, 0] * _HAND_CLEAR_MM / max(float(z), 1.0)
+            ys, xs = np.ogrid[:size[1], :size[0]]
+            clothes &= (xs - u) ** 2 + (ys - v) ** 2 > radius ** 2
+        cloth_rg = clothes_colours(frames_bgr[c], gain, clothes, seg.skin.min_intensity)
+        if face_rg is not None and cloth_rg is not None:
+            out[c] = learnt(out[c], face_rg, cloth_rg, _FACE_BOX_WEIGHT)
+    return out
+
+
 def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                   backgrounds: tuple[Background, Background], rig: StereoRig,
                   state: SegmentState, *, settings: SegmentSettings, subject: Subject,
@@ -731,6 +771,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                                closing_kernel_px=seg.closing_kernel_px, difference=d)
                for f, b, d in zip(frames_bgr, backgrounds, diffs, strict=True))
     skins = tuple(box_settings(seg.skin, box) for box in state.skin_boxes)
+    # Chromaticities of the box that are the subject's clothes, not skin.
+    not_skin = tuple(None if cl is None or not seg.skin.adapt_to_clothes else clothes_cells(
+        cl, (sk.r_min, sk.r_max, sk.g_min, sk.g_max)) for cl, sk in zip(state.colours, skins,
+                                                                         strict=True))
     # With a learnt box the room's own skin-coloured patches are those of that box.
     backgrounds = tuple(b if box is None else replace(b, skin=room_skin_mask(b.bgr, sk,
                                                                              b.gain_bgr))
@@ -738,10 +782,11 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     # Changed from the empty room at the camera's noise level (see `subject_skin`).
     changed = tuple(room_change(d, threshold=seg.skin_change_threshold,
                                 noise_factor=seg.skin_change_noise_factor) for d in diffs)
-    blobs = tuple(find_blobs(subject_skin(skin_mask(f, sk, b.gain_bgr), b, ch),
+    blobs = tuple(find_blobs(subject_skin(skin_mask(f, sk, b.gain_bgr, ns), b, ch),
                              downsample=seg.downsample, min_cell_fill=seg.min_cell_fill,
                              open_cells=seg.open_cells, image_bgr=f)
-                  for f, b, ch, sk in zip(frames_bgr, backgrounds, changed, skins, strict=True))
+                  for f, b, ch, sk, ns in zip(frames_bgr, backgrounds, changed, skins, not_skin,
+                                              strict=True))
     kw = dict(margin_px=seg.search_margin_px, growth=seg.search_growth)
     head_win = tuple(search_window(t, frame, size, **kw) for t in state.head)
     hand_win = tuple(search_window(t, frame, size, **kw) for t in state.hand)
@@ -914,10 +959,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         forget_after=forget) for t, v in zip(state.head, measured, strict=True))
     new_hand = tuple(t.observed(frame, v.hand_px) if v.hand_blob >= 0 else t.missed(
         forget_after=forget) for t, v in zip(state.hand, views, strict=True))
-    boxes = list(state.skin_boxes)
+    boxes, colours = list(state.skin_boxes), list(state.colours)
     headless = 0 if min(head_idx) >= 0 else state.headless + 1
     if headless >= _BOX_RESET_MISSES:
-        boxes = [None, None]
+        boxes, colours = [None, None], [None, None]
     if seg.skin.adapt_to_face and min(head_idx) >= 0 and np.all(np.isfinite(head_mm)):
         # A head both views agree on, on a torso: its colours are the subject's skin.
         for c in range(2):
@@ -926,13 +971,14 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                 & changed[c]
             if hand_idx[c] >= 0:
                 clothes &= ~blob_cells_of(hand_blobs[c], hand_idx[c], grow=1)
-            fit = face_skin_box(frames_bgr[c], backgrounds[c].gain_bgr,
-                                blobs[c].bboxes_px[head_idx[c]], changed[c], seg.skin, clothes,
-                                backgrounds[c].room_rg)
+            gain, face_box = backgrounds[c].gain_bgr, blobs[c].bboxes_px[head_idx[c]]
+            fit = face_skin_box(frames_bgr[c], gain, face_box, changed[c], seg.skin, clothes,
+                                backgrounds[c].room_rg, not_skin[c])
             if fit is not None:
                 boxes[c] = fit if boxes[c] is None else \
                     (1.0 - _FACE_BOX_WEIGHT) * boxes[c] + _FACE_BOX_WEIGHT * fit
     sils, rois, templates = [], [], list(state.body_templates)
+    on_body: list[np.ndarray | None] = [None, None]   # the arm in front of the body, per view
     for c, cam in enumerate(CAMERAS):
         if np.all(np.isfinite(head_mm)):
             camera = rig.camera(cam)
@@ -949,12 +995,19 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                     stride=_TEMPLATE_STRIDE, min_crops=_TEMPLATE_MIN_CROPS)
                 if change is not None:
                     sil[change & (sil == SIL_BODY)] = SIL_ARM_ON_BODY
+                on_body[c] = change
             sils.append(sil)
         else:
             # Without a head there is no shoulder and no body model: nothing is called arm.
             roi = (0, 0, 0, 0)
             sils.append(np.zeros(fg[c].shape, np.uint8))
         rois.append(roi)
+    if seg.skin.adapt_to_face and seg.skin.adapt_to_clothes and min(head_idx) >= 0 \
+            and np.all(np.isfinite(head_mm)) and agreed is not False:
+        # Not from a face the views disagree on: the hand over it, or skin-coloured checks of
+        # the collar joined to it, would be taught as the face's colours.
+        colours = _colours_learnt(colours, frames_bgr, backgrounds, blobs, head_idx, head_mm,
+                                  hand_mm, changed, on_body, rig, seg, subject)
     hand_areas = state.hand_areas
     if not on_face and min(hand_idx) >= 0:
         hand_areas = tuple((*h, float(v.hand_area_px))[-_HAND_AREA_HISTORY:]
@@ -972,7 +1025,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     new_state = replace(memory, head=new_head, hand=new_hand,
                         head_mm=head_mm if np.all(np.isfinite(head_mm)) else state.head_mm,
                         head_frame=frame if np.all(np.isfinite(head_mm)) else state.head_frame,
-                        skin_boxes=(boxes[0], boxes[1]),
+                        skin_boxes=(boxes[0], boxes[1]), colours=(colours[0], colours[1]),
                         body_templates=(templates[0], templates[1]), headless=headless,
                         hand_areas=hand_areas, apart=last_apart)
     windows = tuple((head_win[c], hand_win[c]) for c in range(2))

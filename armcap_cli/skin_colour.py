@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from armcap_cli.clothes_colour import cell_index
 from armcap_cli.config import SkinSettings
 
 
@@ -52,19 +53,26 @@ def frame_intensity(frame_bgr: np.ndarray) -> np.ndarray:
     return frame_bgr.astype(np.float32).sum(axis=-1)
 
 
-def skin_mask(frame_bgr: np.ndarray, skin: SkinSettings, gain_bgr: np.ndarray | None = None
-              ) -> np.ndarray:
+def skin_mask(frame_bgr: np.ndarray, skin: SkinSettings, gain_bgr: np.ndarray | None = None,
+              not_skin: np.ndarray | None = None) -> np.ndarray:
     """(H, W) bool: pixels whose chromatic (r, g) fall inside the skin box (paper 3.1).
 
     `gain_bgr` (3,) multiplies the channels first (`balance_gains`: the box then applies in the
     pair's common colour response). Pixels with R+G+B below `skin.min_intensity` are never
-    skin: there the chromaticity is dominated by noise.
+    skin: there the chromaticity is dominated by noise. `not_skin` (`clothes_colour.CELLS`
+    square, bool) marks chromaticity cells of the box that are the subject's clothes
+    (`clothes_colour.clothes_cells`): their pixels are not skin either.
     """
     if gain_bgr is not None:
         frame_bgr = frame_bgr.astype(np.float32) * np.asarray(gain_bgr, np.float32)
     r, g, c = chromaticity(frame_bgr)
-    return ((r >= skin.r_min) & (r <= skin.r_max) & (g >= skin.g_min) & (g <= skin.g_max)
+    mask = ((r >= skin.r_min) & (r <= skin.r_max) & (g >= skin.g_min) & (g <= skin.g_max)
             & (c >= skin.min_intensity))
+    if not_skin is not None:
+        at = np.flatnonzero(mask)
+        i, j = cell_index(r.ravel()[at], g.ravel()[at])
+        mask.ravel()[at[not_skin[i, j]]] = False
+    return mask
 
 
 # An edge of the skin box moves out only where it cuts off more than this share of the face,
@@ -112,7 +120,8 @@ def room_skin_mask(background_bgr: np.ndarray, skin: SkinSettings,
 
 def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarray,
                   changed: np.ndarray, skin: SkinSettings, clothes: np.ndarray | None = None,
-                  room_rg: np.ndarray | None = None) -> np.ndarray | None:
+                  room_rg: np.ndarray | None = None, not_skin: np.ndarray | None = None
+                  ) -> np.ndarray | None:
     """(4,) r_min, r_max, g_min, g_max fitted to the subject's own face, or None.
 
     The face is the head blob's box; its pixels are those that changed from the background,
@@ -132,26 +141,21 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
     join the face, and the head would be lost. Where more than `_CLOTHES_NARROW_FRACTION` of
     the clothes lie inside the box (skin-coloured stripes), an edge moves in to the face's 5th
     percentile where that halves their share, or less far where that takes out as many of them.
+    Clothes whose chromaticities are in `not_skin` cells (`skin_mask`) do not count for that:
+    they are not skin whatever the box (`clothes_colour` tells hard 1652's checks from skin in
+    both dimensions at once, where an edge of the box that took them out took the shaded rim
+    of the hand with them).
 
     `room_rg` (2, N) are chromaticities of the empty room (`room_colours`). Nor does an edge
     move out where more than `_ROOM_MAX_FRACTION` of the room, not skin under the default box,
     would become skin: a pinkish wall just beyond r_min would be skin wherever the light on it
     changes, and its specks would join the face's blob.
     """
-    x0, y0, x1, y1 = (int(v) for v in bbox_px)
-    if x1 <= x0 or y1 <= y0:
+    face = face_colours(frame_bgr, gain_bgr, bbox_px, changed, skin)
+    if face is None:
         return None
-    patch = frame_bgr[y0:y1, x0:x1].astype(np.float32) * np.asarray(gain_bgr, np.float32)
-    r, g, c = chromaticity(patch)
+    rs, gs = face
     lim = _widened_box(skin, skin.adapt_max_widening)
-    sel = ((r >= lim[0]) & (r <= lim[1]) & (g >= lim[2]) & (g <= lim[3])
-           & (c >= skin.min_intensity) & changed[y0:y1, x0:x1])
-    if sel.sum() < 50:
-        return None
-    sel &= c >= skin.min_relative_intensity * float(np.median(c[sel]))
-    if sel.sum() < 50:
-        return None
-    rs, gs = r[sel], g[sel]
     m, cut = skin.adapt_margin, _FACE_CUT_FRACTION
     default = np.array([skin.r_min, skin.r_max, skin.g_min, skin.g_max], np.float64)
     out = default.copy()
@@ -165,10 +169,16 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
         out = _held_back(out, default, room_rg, _ROOM_MAX_FRACTION,
                          already=_in_box(*room_rg, default))
     cloth = None if clothes is None else \
-        _clothes_colours(frame_bgr, gain_bgr, clothes, skin.min_intensity)
+        clothes_colours(frame_bgr, gain_bgr, clothes, skin.min_intensity)
     if cloth is None:
         return out
     out = _held_back(out, default, cloth, _CLOTHES_MAX_FRACTION)
+    if not_skin is not None:
+        i, j = cell_index(*cloth)
+        kept = ~not_skin[i, j]
+        if not kept.any():
+            return out
+        cloth = (cloth[0][kept], cloth[1][kept])
     # Clothes of skin colour (a shirt's pink stripes): an edge moves in towards the face where
     # that takes most of the clothes out and leaves the face whole.
     worn = _in_box(*cloth, out).mean()
@@ -191,6 +201,27 @@ def face_skin_box(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarr
             enough = trials[-1][1] + _CLOTHES_SHARE_SLACK
             out, worn = next((t, w) for t, w in trials if w <= enough)
     return out
+
+
+def face_colours(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarray,
+                 changed: np.ndarray, skin: SkinSettings
+                 ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Balanced chromaticities (r, g) of the face's skin (see `face_skin_box`), or None for too
+    few pixels."""
+    x0, y0, x1, y1 = (int(v) for v in bbox_px)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    patch = frame_bgr[y0:y1, x0:x1].astype(np.float32) * np.asarray(gain_bgr, np.float32)
+    r, g, c = chromaticity(patch)
+    lim = _widened_box(skin, skin.adapt_max_widening)
+    sel = ((r >= lim[0]) & (r <= lim[1]) & (g >= lim[2]) & (g <= lim[3])
+           & (c >= skin.min_intensity) & changed[y0:y1, x0:x1])
+    if sel.sum() < 50:
+        return None
+    sel &= c >= skin.min_relative_intensity * float(np.median(c[sel]))
+    if sel.sum() < 50:
+        return None
+    return r[sel], g[sel]
 
 
 def _held_back(box: np.ndarray, default: np.ndarray, colours, max_fraction: float, *,
@@ -221,7 +252,7 @@ def _in_box(r: np.ndarray, g: np.ndarray, box: np.ndarray) -> np.ndarray:
     return (r >= box[0]) & (r <= box[1]) & (g >= box[2]) & (g <= box[3])
 
 
-def _clothes_colours(frame_bgr: np.ndarray, gain_bgr: np.ndarray, clothes: np.ndarray,
+def clothes_colours(frame_bgr: np.ndarray, gain_bgr: np.ndarray, clothes: np.ndarray,
                      min_intensity: float, *, min_pixels: int = 200
                      ) -> tuple[np.ndarray, np.ndarray] | None:
     """Balanced chromaticities (r, g) of the bright enough `clothes` pixels (every other row and

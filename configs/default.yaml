@@ -50,6 +50,7 @@ segment:
     adapt_to_face: true          # once a head is found in both views on a torso, the box is fitted to that face's chromaticities (per camera)
     adapt_max_widening: 0.03     # chromaticity: the fitted box stays within the default box grown by this on every side
     adapt_margin: 0.015          # chromaticity: the fitted box is the face's 5th..95th percentiles grown by this
+    adapt_to_clothes: true       # with adapt_to_face: chromaticities the torso's clothes show more often than the face are not skin (a shirt of skin-coloured checks)
   head:                          # blob shape that can be a face, full-resolution px
     min_area_px: 400
     max_area_px: 40000

@@ -1753,7 +1753,7 @@ def test_settings_schema_knows_the_new_keys() -> None:
               "segment.skin.balance_cameras",
               "segment.skin.balance_max_gain", "segment.skin.adapt_to_face",
               "segment.skin.adapt_max_widening", "segment.skin.adapt_margin",
-              "segment.skin.hair_relative_intensity"):
+              "segment.skin.hair_relative_intensity", "segment.skin.adapt_to_clothes"):
         assert k in keys
 
 
@@ -1837,6 +1837,48 @@ def test_a_hand_among_skin_coloured_checks_is_the_one_an_arm_ends_at(settings) -
         errors[name] = float(np.linalg.norm(res.hand_mm - hand))
     assert errors["arm"] < 30.0
     assert errors["largest"] > 300.0   # the rule without the arm: a check
+
+
+def test_a_shirt_of_skin_coloured_checks_is_no_skin_once_face_and_shirt_are_seen(settings
+                                                                                  ) -> None:
+    # Hard 1652, frame 0 again, segmented as a session that stands still. Once the head is
+    # found the subject's face and clothes colours are learnt (`clothes_colour`): the checks'
+    # chromaticities (r 0.42, g 0.29) are the shirt's, not skin. The hand-shaped blobs go from
+    # 23 and 22 to a few, and even the rule without the arm test (the largest pair) takes the
+    # hand. The hand keeps its area from frame to frame: its shaded rim is not taught as the
+    # shirt's (with the box's own narrowing for skin-coloured clothes it lost 10 % in 5
+    # frames).
+    from armcap_cli.skin_blobs import shape_fits
+
+    s, frames, backgrounds, rig, truth = _frozen_frame("hard1652_frame0", 0)
+
+    def run(adapt: bool, n: int):
+        seg = replace(s.segment, skin=replace(s.segment.skin, adapt_to_clothes=adapt))
+        state, out = segmentation.SegmentState(), []
+        for k in range(n):
+            res, state = segmentation.segment_frame(k, frames, backgrounds, rig, state,
+                                                    settings=seg, subject=s.subject,
+                                                    limits=s.track.limits)
+            out.append(res)
+        return out, state
+
+    def hand_shaped(res):
+        return [int(shape_fits(b, s.segment.hand).sum()) for b in res.blobs]
+
+    seen, state = run(True, 6)
+    assert min(hand_shaped(seen[0])) > 15        # frame 0: nothing learnt yet
+    assert max(hand_shaped(seen[-1])) <= 5
+    for c in range(2):
+        areas = [r.views[c].hand_area_px for r in seen[1:]]
+        assert min(areas) >= 0.97 * areas[0], (c, areas)
+    assert all(np.linalg.norm(r.hand_mm - truth["hand"]) < 30.0 for r in seen)
+    res, _ = segmentation.segment_frame(0, frames, backgrounds, rig,
+                                        replace(segmentation.SegmentState(),
+                                                colours=state.colours),
+                                        settings=s.segment, subject=s.subject, limits=None)
+    assert np.linalg.norm(res.hand_mm - truth["hand"]) < 30.0
+    unseen, _ = run(False, 2)
+    assert min(hand_shaped(unseen[1])) > 15
 
 
 def _a_hand_and_a_check(rig, settings, check_from_head_mm):
