@@ -702,9 +702,14 @@ def _arm_end_test(head_mm: np.ndarray, fg: tuple[np.ndarray, np.ndarray], rig: S
 _HAND_CLEAR_MM = 150.0
 
 
-def _colours_learnt(colours: list, frames_bgr, backgrounds, blobs, head_idx, head_mm: np.ndarray,
-                    hand_mm: np.ndarray, changed, on_body, rig: StereoRig, seg: SegmentSettings,
-                    subject: Subject) -> list:
+def _colours_learnt(colours: list[SubjectColours | None],
+                    frames_bgr: tuple[np.ndarray, np.ndarray],
+                    backgrounds: tuple[Background, Background],
+                    blobs: tuple[SkinBlobs, SkinBlobs], head_idx: tuple[int, int],
+                    head_mm: np.ndarray, hand_mm: np.ndarray,
+                    changed: tuple[np.ndarray, np.ndarray], on_body: list[np.ndarray | None],
+                    rig: StereoRig, seg: SegmentSettings, subject: Subject
+                    ) -> list[SubjectColours | None]:
     """Each view's face and clothes colours (`clothes_colour.SubjectColours`) moved towards
     this frame's: the face is the head blob's skin (`face_colours`), the clothes the torso's
     pixels that changed from the empty room, less the arm in front of the body (`on_body`, the

@@ -6,6 +6,14 @@ transitions within the velocity limit and, along each surviving path, the accele
 (a second-order check on the best predecessor's own predecessor). An ambiguous frame, such as an
 arm hanging in depth where two elbows project alike, is then decided by the frames around it.
 Frames without candidates, or further apart than the history timeout, start a new chain.
+
+With `track.estimate: mean` each frame's elbow is instead the one the paths expect: the
+forward-backward algorithm over the same states and speed-limited transitions, every path
+weighed by exp((its similarities - its continuity penalties) / `track.mean_temperature`), gives
+each frame's posterior over its alphas; the elbow is the circle's point nearest the posterior
+mean of the elbow positions. Where the silhouettes cannot tell the elbow's depth (an arm in the
+image plane matches alike over tens of degrees of alpha), the best path's alpha lies anywhere
+on that flat top and the mean near its middle: the estimate of least expected 3-D error.
 """
 
 from __future__ import annotations
@@ -75,6 +83,67 @@ def _predicted(d0: np.ndarray, d1: np.ndarray, ratio: float) -> np.ndarray:
     theta = (angle * ratio)[..., None]
     # Rodrigues' rotation of d1 about k by theta (k is perpendicular to d1).
     return d1 * np.cos(theta) + np.cross(k, d1) * np.sin(theta)
+
+
+def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
+    top = np.max(a, axis=axis, keepdims=True)
+    top = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(divide="ignore"):
+        return np.squeeze(top, axis) + np.log(np.sum(np.exp(a - top), axis=axis))
+
+
+def _log_transition(prev: _Stack, cur: _Stack, dt: float, settings: TrackSettings
+                    ) -> np.ndarray:
+    """(P, C) log weight of each transition: the continuity penalty over the temperature,
+    -inf beyond the speed limit."""
+    reach = _within(prev.dirs, cur.dirs, settings.max_speed_rad_s * dt
+                    + settings.temporal_tolerance_rad)
+    penalty = tracking.prior_penalty(cur.alphas[None, :], prev.alphas[:, None],
+                                     settings.prior_weight)
+    return np.where(reach, -penalty / settings.mean_temperature, -np.inf)
+
+
+def posteriors(stacks: list[_Stack], time_s: list[float], settings: TrackSettings
+               ) -> list[np.ndarray]:
+    """Per frame of one unbroken chain, the posterior weights (sum 1) of its states: the
+    forward-backward algorithm, each frame's legal states weighed by exp(similarity /
+    `mean_temperature`) and each transition by `_log_transition`."""
+    tau = settings.mean_temperature
+    emit = [np.where(st.legal, st.score / tau, -np.inf) for st in stacks]
+    fwd = [emit[0] - _logsumexp(emit[0], 0)]
+    for k in range(1, len(stacks)):
+        T = _log_transition(stacks[k - 1], stacks[k], max(time_s[k] - time_s[k - 1], 1e-6),
+                            settings)
+        f = _logsumexp(fwd[-1][:, None] + T, 0) + emit[k]
+        fwd.append(f - _logsumexp(f, 0))
+    out = [np.zeros(0)] * len(stacks)
+    bwd = np.zeros(len(emit[-1]))
+    for k in range(len(stacks) - 1, -1, -1):
+        g = fwd[k] + bwd
+        g = np.exp(g - _logsumexp(g, 0))
+        out[k] = np.where(np.isfinite(g), g, 0.0)
+        if k > 0:
+            T = _log_transition(stacks[k - 1], stacks[k], max(time_s[k] - time_s[k - 1], 1e-6),
+                                settings)
+            b = _logsumexp(T + (emit[k] + bwd)[None, :], 1)
+            finite = b[np.isfinite(b)]
+            bwd = b - (finite.max() if finite.size else 0.0)
+    return out
+
+
+def mean_choice(st: _Stack, weights: np.ndarray, layer: int) -> tuple[int, float]:
+    """(alpha index, sub-step offset) on candidate layer `layer` of the stack: the legal point of
+    its circle nearest the posterior mean of all states' elbows."""
+    elbows = np.concatenate([tracking.circle_points(c.circle, c.alphas) for c in st.layers])
+    mean = weights @ elbows / max(float(weights.sum()), 1e-300)
+    c = st.layers[layer]
+    own = elbows[layer * st.n_alpha:(layer + 1) * st.n_alpha]
+    legal = st.legal[layer * st.n_alpha:(layer + 1) * st.n_alpha]
+    a = int(np.argmin(np.where(legal, np.linalg.norm(own - mean, axis=1), np.inf)))
+    d = mean - c.circle.centre_mm
+    at = np.arctan2(d @ c.circle.e2, d @ c.circle.e1)
+    step = 2 * np.pi / st.n_alpha
+    return a, float(np.clip(body.wrap_angle(at - c.alphas[a]) / step, -0.5, 0.5))
 
 
 def smooth(frames: list[Candidates] | list[list[Candidates]], settings: TrackSettings
@@ -153,6 +222,12 @@ def smooth(frames: list[Candidates] | list[list[Candidates]], settings: TrackSet
         # Trace back from the best end state, chain piece by chain piece.
         end = start + len(values)
         i = int(np.argmax(values[-1]))
+        weights: dict[int, np.ndarray] = {}
+        if settings.estimate == "mean":
+            cuts = [start, *sorted(b for b in breaks if start < b < end), end]
+            for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+                weights.update(zip(range(a, b), posteriors(stacks[a:b], time_s[a:b], settings),
+                                   strict=True))
         for j in range(end - 1, start - 1, -1):
             st = stacks[j]
             layer, a = divmod(i, st.n_alpha)
@@ -160,6 +235,8 @@ def smooth(frames: list[Candidates] | list[list[Candidates]], settings: TrackSet
             legal_scored = np.isfinite(c.score) & (c.reason == LEGAL)
             offset = tracking.refine_peak(np.where(legal_scored, c.score, -np.inf), legal_scored,
                                           a)
+            if j in weights and weights[j].sum() > 0:
+                a, offset = mean_choice(st, weights[j], layer)
             word = REACQUIRED if j in breaks else OK
             note = c.note or ("re-acquired: no admissible path from the previous frame"
                               if j in breaks else "")

@@ -87,3 +87,46 @@ def test_frames_without_candidates_and_long_gaps_split_the_chains() -> None:
     assert choices[2].index is None and choices[2].status == tracking.NO_HAND
     assert _chosen_deg(choices)[3:] == [-120, -120] or abs(_chosen_deg(choices)[3] + 120) <= 5
     assert choices[3].status == tracking.OK
+
+
+def _plateau(lo_deg: float, hi_deg: float, tilt: float = 0.0) -> np.ndarray:
+    """A flat top from lo to hi (score 0.9, rising by `tilt` towards hi), 0.2 elsewhere: an
+    arm in the image plane, whose elbow's depth the silhouettes cannot tell."""
+    d = np.degrees(body.wrap_angle(ALPHAS))
+    top = (d >= lo_deg) & (d <= hi_deg)
+    return np.where(top, 0.9 + tilt * (d - lo_deg) / (hi_deg - lo_deg), 0.2)
+
+
+def test_the_mean_estimate_takes_the_middle_of_a_flat_top_the_best_path_takes_its_edge(
+) -> None:
+    # Every frame matches alike from -30 to +30 deg, a hair better at +30: the best path runs
+    # along that edge, the expected elbow lies near the middle (least expected error).
+    cands = [_cand(k, _plateau(-30.0, 30.0, tilt=0.005)) for k in range(10)]
+    best, _ = smoothing.smooth(cands, TRACK)
+    mean, _ = smoothing.smooth(cands, dataclasses.replace(TRACK, estimate="mean"))
+    assert all(abs(a - 30) <= 5 for a in _chosen_deg(best))
+    for c in mean:
+        alpha = math.degrees(ALPHAS[c.index] + c.offset * TRACK.alpha_step_rad)
+        assert abs(alpha) <= 6.0
+        assert c.status == tracking.OK
+
+
+def test_the_posteriors_sum_to_one_and_give_nothing_beyond_the_speed_limit() -> None:
+    # Frames 0-3 allow only alphas near 0, frame 4 only near 60: a path can turn 400 deg/s
+    # (13.3 deg at 30 fps, + 6 deg of tolerance) per frame, so frame 3's far side (beyond
+    # about 41 deg from frame 4's nearest) carries no weight.
+    cands = [_only_near(_cand(k, _bump(0)), 0) for k in range(4)]
+    cands.append(_only_near(_cand(4, _bump(60)), 60))
+    stacks = [smoothing._stack([c], TRACK) for c in cands]
+    weights = smoothing.posteriors(stacks, [c.time_s for c in cands],
+                                   dataclasses.replace(TRACK, estimate="mean"))
+    assert all(abs(w.sum() - 1.0) < 1e-9 for w in weights)
+    assert all((w[~s.legal] == 0).all() for w, s in zip(weights, stacks, strict=True))
+    d = np.degrees(body.wrap_angle(ALPHAS))
+    # Frame 3 must reach frame 4's arc (30..90 deg): its weight is on its own arc's far end.
+    assert weights[3][d < 0].sum() < 1e-6
+    assert (weights[3] * d).sum() > 10.0
+    # Without frame 4, frame 3 is symmetric about 0.
+    alone = smoothing.posteriors(stacks[:4], [c.time_s for c in cands[:4]],
+                                 dataclasses.replace(TRACK, estimate="mean"))
+    assert abs((alone[3] * d).sum()) < 1.0
