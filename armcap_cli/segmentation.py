@@ -713,9 +713,8 @@ def _colours_learnt(colours: list[SubjectColours | None],
     """Each view's face and clothes colours (`clothes_colour.SubjectColours`) moved towards
     this frame's: the face is the head blob's skin (`face_colours`), the clothes the torso's
     pixels that changed from the empty room, less the arm in front of the body (`on_body`, the
-    body template's change, where known) and the surroundings of the hand. A hand left in the
-    clothes would teach that its own shaded rim is the shirt's, lose that rim, be found
-    smaller and teach more of itself next frame."""
+    body template's change, where known) and the surroundings of the hand: the hand's colours
+    are the face's, and its shaded rim, taught as the shirt's, would be taken from it."""
     out = list(colours)
     size = rig.image_size_px
     for c, cam in enumerate(CAMERAS):

@@ -253,8 +253,8 @@ def _in_box(r: np.ndarray, g: np.ndarray, box: np.ndarray) -> np.ndarray:
 
 
 def clothes_colours(frame_bgr: np.ndarray, gain_bgr: np.ndarray, clothes: np.ndarray,
-                     min_intensity: float, *, min_pixels: int = 200
-                     ) -> tuple[np.ndarray, np.ndarray] | None:
+                    min_intensity: float, *, min_pixels: int = 200
+                    ) -> tuple[np.ndarray, np.ndarray] | None:
     """Balanced chromaticities (r, g) of the bright enough `clothes` pixels (every other row and
     column: the shirt's colours, not its every pixel), or None for too few."""
     ys, xs = np.nonzero(clothes[::2, ::2])
