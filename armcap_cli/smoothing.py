@@ -85,13 +85,6 @@ def _predicted(d0: np.ndarray, d1: np.ndarray, ratio: float) -> np.ndarray:
     return d1 * np.cos(theta) + np.cross(k, d1) * np.sin(theta)
 
 
-def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
-    top = np.max(a, axis=axis, keepdims=True)
-    top = np.where(np.isfinite(top), top, 0.0)
-    with np.errstate(divide="ignore"):
-        return np.squeeze(top, axis) + np.log(np.sum(np.exp(a - top), axis=axis))
-
-
 def _log_transition(prev: _Stack, cur: _Stack, dt: float, settings: TrackSettings
                     ) -> np.ndarray:
     """(P, C) log weight of each transition: the continuity penalty over the temperature,
@@ -110,22 +103,23 @@ def posteriors(stacks: list[_Stack], time_s: list[float], settings: TrackSetting
     `mean_temperature`) and each transition by `_log_transition`."""
     tau = settings.mean_temperature
     emit = [np.where(st.legal, st.score / tau, -np.inf) for st in stacks]
-    fwd = [emit[0] - _logsumexp(emit[0], 0)]
+    fwd = [emit[0] - np.logaddexp.reduce(emit[0])]
     for k in range(1, len(stacks)):
         T = _log_transition(stacks[k - 1], stacks[k], max(time_s[k] - time_s[k - 1], 1e-6),
                             settings)
-        f = _logsumexp(fwd[-1][:, None] + T, 0) + emit[k]
-        fwd.append(f - _logsumexp(f, 0))
+        f = np.logaddexp.reduce(fwd[-1][:, None] + T, axis=0) + emit[k]
+        fwd.append(f - np.logaddexp.reduce(f))
     out = [np.zeros(0)] * len(stacks)
     bwd = np.zeros(len(emit[-1]))
     for k in range(len(stacks) - 1, -1, -1):
         g = fwd[k] + bwd
-        g = np.exp(g - _logsumexp(g, 0))
+        g = np.exp(g - np.logaddexp.reduce(g))
         out[k] = np.where(np.isfinite(g), g, 0.0)
         if k > 0:
+            # Worked out again rather than kept from the forward pass: (L * A)^2 per frame.
             T = _log_transition(stacks[k - 1], stacks[k], max(time_s[k] - time_s[k - 1], 1e-6),
                                 settings)
-            b = _logsumexp(T + (emit[k] + bwd)[None, :], 1)
+            b = np.logaddexp.reduce(T + (emit[k] + bwd)[None, :], axis=1)
             finite = b[np.isfinite(b)]
             bwd = b - (finite.max() if finite.size else 0.0)
     return out
