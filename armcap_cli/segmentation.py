@@ -491,10 +491,10 @@ _FACE_BOX_WEIGHT = 0.3
 _BOX_RESET_MISSES = 15
 # The face's area (the projected head) is grown by this many px when it is taken out.
 _FACE_MARGIN_PX = 6
-# A hand found off the face must have an area within this factor of its recent median: a
-# piece of it is smaller, one with the face larger. Not much tighter: a hand grows as it comes
-# towards the camera while it is one blob with the face, and the split along its edge keeps
-# most of the face out.
+# A hand found off the face must have an area within this factor of its recent median or its
+# last area (`_usual_area`): a piece of it is smaller, one with the face larger. Not much
+# tighter: a hand grows as it comes towards the camera while it is one blob with the face, and
+# the split along its edge keeps most of the face out.
 _HAND_AREA_FACTOR = 2.0
 # The hand's usual area is that of its last few frames as a blob of its own: it grows tenfold as
 # it comes out from behind the body, and a longer memory would call the whole hand a piece.
@@ -503,9 +503,14 @@ _HAND_AREA_HISTORY = 5
 
 def _usual_area(area_px: float, history: tuple[float, ...]) -> bool:
     """Is `area_px` within `_HAND_AREA_FACTOR` of the median of `history` (long enough for
-    `off_usual`)?"""
+    `off_usual`), or of its last area? A hand that turns towards the camera as it reaches the
+    face doubles its area in a few frames, and the median lags behind (hard 1670's, 448 px
+    five frames before it met the face, 810 px the frame before, 906 px off the face)."""
     dev = off_usual(area_px, history)
-    return dev is not None and dev <= np.log(_HAND_AREA_FACTOR)
+    if dev is None:
+        return False
+    last = abs(float(np.log(area_px / history[-1])))
+    return min(dev, last) <= np.log(_HAND_AREA_FACTOR)
 
 
 def _whole_hand(blobs: SkinBlobs, index: int, history: tuple[float, ...],

@@ -861,6 +861,17 @@ def test_a_hand_off_the_face_must_have_its_usual_area() -> None:
     assert not segmentation._usual_area(1400.0, history[:2])  # too little history to tell
 
 
+def test_a_hand_growing_as_it_turns_towards_the_camera_keeps_its_usual_area() -> None:
+    # Hard 1670: the hand's area doubles in the five frames before it meets the face; the
+    # median lags behind, the last area does not. Pieces and the face still are no hand.
+    history = (448.0, 422.0, 440.0, 558.0, 810.0)
+    assert face_memory.off_usual(960.0, history) > np.log(2.0)   # over twice the median
+    assert segmentation._usual_area(960.0, history)
+    assert segmentation._usual_area(300.0, history)           # against the median
+    assert not segmentation._usual_area(200.0, history)       # a piece
+    assert not segmentation._usual_area(1700.0, history)      # with the face
+
+
 def test_a_face_off_its_usual_area_in_either_view_is_noticed() -> None:
     usual = ((3600.0,) * 6, (3500.0,) * 6)
     assert not face_memory.faces_off_usual((3500.0, 3600.0), usual, tolerance=0.2)
