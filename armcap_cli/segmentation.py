@@ -527,6 +527,24 @@ def _whole_hand(blobs: SkinBlobs, index: int, history: tuple[float, ...],
     return fit is not None and _usual_area(fit[1], history)
 
 
+def _lit_as_face(blobs: SkinBlobs, index: int, faces: SkinBlobs, face_index: int,
+                 seg: SegmentSettings) -> bool:
+    """Is blob `index` as bright as skin: its median R+G+B at least `min_relative_intensity`
+    x that of the face (blob `face_index` of `faces`; True without one)? Brown hair can have
+    the chromaticity of skin, and a band of it above the face's remembered skin is left over
+    when the face is taken out (hard 1661's, a quarter as bright as the face: a hand on its
+    head in both views)."""
+    if face_index < 0:
+        return True
+    rel = seg.skin.min_relative_intensity
+    part = measure_part(blobs, index, follow_thick=True)
+    face = measure_part(faces, face_index, min_relative_intensity=rel, follow=True)
+    if not (part.xs.size and face.xs.size):
+        return True
+    lum = float(np.median(blobs.intensity[part.ys, part.xs]))
+    return lum >= rel * float(np.median(faces.intensity[face.ys, face.xs]))
+
+
 def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.ndarray, ...],
                        head_mm: np.ndarray, templates: tuple[BodyTemplate, BodyTemplate],
                        rig: StereoRig, seg: SegmentSettings, subject: Subject,
@@ -859,12 +877,13 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         if off_face is not None:
             si, sj = _choose_hand(off_face, hand_win, (-1, -1), rig, shoulder, seg, subject,
                                   ends_arm)
-            # Only a whole hand: a piece of it, or one with pieces of the face, is no hand;
-            # a hand partly hidden by the face is whole where its own outline is.
+            # Only a whole hand as bright as skin: a piece of it, one with pieces of the face,
+            # or hair left over above the face is no hand; a hand partly hidden by the face is
+            # whole where its own outline is.
             if min(si, sj) >= 0 and all(
-                    _whole_hand(b, k, h, f, seg)
-                    for b, k, h, f in zip(off_face, (si, sj), state.hand_areas, fg,
-                                          strict=True)):
+                    _whole_hand(b, k, h, f, seg) and _lit_as_face(b, k, fb, fk, seg)
+                    for b, k, h, f, fb, fk in zip(off_face, (si, sj), state.hand_areas, fg,
+                                                  blobs, head_idx, strict=True)):
                 hand_blobs, di, dj, on_face = off_face, si, sj, True
     hand_idx = (di, dj)
 

@@ -872,6 +872,31 @@ def test_a_hand_growing_as_it_turns_towards_the_camera_keeps_its_usual_area() ->
     assert not segmentation._usual_area(1700.0, history)      # with the face
 
 
+def test_hair_left_over_above_the_face_is_no_hand(settings) -> None:
+    # Brown hair of skin chromaticity, a quarter as bright as the face, is what is left above
+    # the face's remembered skin once it is taken out (hard 1661); a hand is lit as skin.
+    h, w = 160, 200
+    seg = settings.segment
+    img = np.zeros((h, w, 3), np.uint8)
+    face = np.zeros((h, w), bool)
+    face[50:120, 40:100] = True
+    hair = np.zeros((h, w), bool)
+    hair[38:50, 40:100] = True
+    hand = _ellipse(h, w, (150, 80), (14, 26), 0.0)
+    img[face] = (140, 165, 205)
+    img[hair] = (32, 40, 50)
+    img[hand] = (120, 145, 185)
+    faces = skin_blobs.find_blobs(face | hair | hand, downsample=4, image_bgr=img)
+    fk = int(np.argmax(faces.areas_px))
+    rest = skin_blobs.find_blobs(hair | hand, downsample=4, image_bgr=img)
+    assert len(rest) == 2
+    k_hair = int(np.argmin(rest.centroids_px[:, 1]))   # the upper one
+    k_hand = 1 - k_hair
+    assert not segmentation._lit_as_face(rest, k_hair, faces, fk, seg)
+    assert segmentation._lit_as_face(rest, k_hand, faces, fk, seg)
+    assert segmentation._lit_as_face(rest, k_hair, faces, -1, seg)   # no face to compare
+
+
 def test_a_face_off_its_usual_area_in_either_view_is_noticed() -> None:
     usual = ((3600.0,) * 6, (3500.0,) * 6)
     assert not face_memory.faces_off_usual((3500.0, 3600.0), usual, tolerance=0.2)
