@@ -43,7 +43,7 @@ segment:
     g_min: 0.25
     g_max: 0.36
     min_intensity: 90            # R+G+B below this is too dark for chromaticity to mean anything
-    min_relative_intensity: 0.5  # centroids leave out pixels darker than this x the blob's median R+G+B (dark hair)
+    min_relative_intensity: 0.5  # centroids leave out pixels darker than this x the blob's median R+G+B (dark hair); a hand split off the face is no darker than this x the face
     hair_relative_intensity: 0.75  # the head's top rows darker than this x its median R+G+B are hair (brown hair can be skin-coloured): left out of its centre; 0 = off
     balance_cameras: true        # apply the box in the pair's common colour response: per-camera channel gains from the two background images
     balance_max_gain: 1.15       # a factor: no channel gain goes beyond it (or below its inverse)
