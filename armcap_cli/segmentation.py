@@ -948,7 +948,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         watch_apart = not recent and apart
         merged = not recent and not apart and _merged_since_apart(areas, state, frame, tol)
         agreed = usual and matched and not merged
-        off = None if agreed or not recent else \
+        # Before the prior is settled the usual areas may be a merged face and hand's (hard
+        # 1676 starts with the hand on the right view's face): two faces that match each other
+        # are whole, though one is off its usual area.
+        off = None if agreed or not recent or (matched and not settled) else \
             one_view_face(areas, state.head_areas, tolerance=tol)
         if off is not None:
             # A face half hidden by the arm (or merged with the hand) in one view: its centre

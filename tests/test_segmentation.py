@@ -477,6 +477,35 @@ def test_whole_faces_off_the_usual_areas_of_a_merged_face_are_not_held(settings,
     assert state.agreed_frame == 5
 
 
+def test_whole_faces_that_match_are_not_re_centred_by_a_merged_face_s_usual_area(settings, rig
+                                                                                ) -> None:
+    # Hard 1676: the session starts with the hand on the face in the right view, one blob
+    # 10 % larger than the face, and the views agree on it for three frames: the usual areas
+    # and the agreed head are the merged blob's (26 mm off). Then the hand leaves. The right
+    # face is 10 % under its usual area, the left is at its own: one view's face looks half
+    # hidden, and its centre was taken from the left view's ray at the agreed head's depth,
+    # 26 mm off for as long as the prior stayed (70 mm for 20 frames in hard 1676). The two
+    # whole faces match each other: before the prior is settled, that is the head.
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [250.0, 250.0, -150.0]
+    on_face = head + [30.0, 0.0, -30.0]
+
+    def hand_on_face(k, images):
+        if k < 3:
+            camera = rig.camera("right")
+            u, v = camera.project(on_face[None])[0]
+            cv2.ellipse(images[1], (int(round(u)), int(round(v))),
+                        _seen_px(camera, on_face, 24.0), 0, 0, 360, SKIN_BGR, -1)
+
+    results, state = _segment_person(rig, settings, head, hand, 8, hand_on_face)
+    for k, res in enumerate(results):
+        error = np.linalg.norm(res.head_mm - head)
+        assert error > 15.0 if k < 3 else error < 5.0, (k, error)
+    assert state.agreed_frame == 2   # the whole faces are off the usual areas still
+
+
 def test_a_face_merged_with_the_hand_in_one_view_is_not_taken_for_the_hand(settings, rig
                                                                           ) -> None:
     # Hard 1618: a hand 500 mm before the face comes towards it from the side. In the right
