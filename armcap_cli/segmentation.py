@@ -731,13 +731,14 @@ def _colours_learnt(colours: list[SubjectColours | None],
                     blobs: tuple[SkinBlobs, SkinBlobs], head_idx: tuple[int, int],
                     head_mm: np.ndarray, hand_mm: np.ndarray,
                     changed: tuple[np.ndarray, np.ndarray], on_body: list[np.ndarray | None],
-                    rig: StereoRig, seg: SegmentSettings, subject: Subject
+                    torsos: list[np.ndarray], rig: StereoRig, seg: SegmentSettings
                     ) -> list[SubjectColours | None]:
     """Each view's face and clothes colours (`clothes_colour.SubjectColours`) moved towards
-    this frame's: the face is the head blob's skin (`face_colours`), the clothes the torso's
-    pixels that changed from the empty room, less the arm in front of the body (`on_body`, the
-    body template's change, where known) and the surroundings of the hand: the hand's colours
-    are the face's, and its shaded rim, taught as the shirt's, would be taken from it."""
+    this frame's: the face is the head blob's skin (`face_colours`), the clothes the pixels of
+    the torso (`torsos`, the body model's, per view) that changed from the empty room, less the
+    arm in front of the body (`on_body`, the body template's change, where known) and the
+    surroundings of the hand: the hand's colours are the face's, and its shaded rim, taught as
+    the shirt's, would be taken from it."""
     out = list(colours)
     size = rig.image_size_px
     for c, cam in enumerate(CAMERAS):
@@ -745,7 +746,7 @@ def _colours_learnt(colours: list[SubjectColours | None],
         gain = backgrounds[c].gain_bgr
         face_rg = face_colours(frames_bgr[c], gain, blobs[c].bboxes_px[head_idx[c]], changed[c],
                                seg.skin)
-        clothes = body_part_mask(head_mm, subject, camera, size, "torso") & changed[c]
+        clothes = torsos[c] & changed[c]
         if on_body[c] is not None:
             clothes &= ~on_body[c]
         if np.all(np.isfinite(hand_mm)):
@@ -994,12 +995,14 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     headless = 0 if min(head_idx) >= 0 else state.headless + 1
     if headless >= _BOX_RESET_MISSES:
         boxes, colours = [None, None], [None, None]
+    torsos: list[np.ndarray] = []   # the body model's torso per view, for the clothes
     if seg.skin.adapt_to_face and min(head_idx) >= 0 and np.all(np.isfinite(head_mm)):
         # A head both views agree on, on a torso: its colours are the subject's skin.
         for c in range(2):
+            torsos.append(body_part_mask(head_mm, subject, rig.camera(CAMERAS[c]), size,
+                                         "torso"))
             # Clothes: the torso, less the hand in front of it (and its border).
-            clothes = body_part_mask(head_mm, subject, rig.camera(CAMERAS[c]), size, "torso") \
-                & changed[c]
+            clothes = torsos[c] & changed[c]
             if hand_idx[c] >= 0:
                 clothes &= ~blob_cells_of(hand_blobs[c], hand_idx[c], grow=1)
             gain, face_box = backgrounds[c].gain_bgr, blobs[c].bboxes_px[head_idx[c]]
@@ -1038,7 +1041,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         # Not from a face the views disagree on: the hand over it, or skin-coloured checks of
         # the collar joined to it, would be taught as the face's colours.
         colours = _colours_learnt(colours, frames_bgr, backgrounds, blobs, head_idx, head_mm,
-                                  hand_mm, changed, on_body, rig, seg, subject)
+                                  hand_mm, changed, on_body, torsos, rig, seg)
     hand_areas = state.hand_areas
     if not on_face and min(hand_idx) >= 0:
         hand_areas = tuple((*h, float(v.hand_area_px))[-_HAND_AREA_HISTORY:]

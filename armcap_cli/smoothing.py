@@ -226,11 +226,12 @@ def smooth(frames: list[Candidates] | list[list[Candidates]], settings: TrackSet
             st = stacks[j]
             layer, a = divmod(i, st.n_alpha)
             c = st.layers[layer]
-            legal_scored = np.isfinite(c.score) & (c.reason == LEGAL)
-            offset = tracking.refine_peak(np.where(legal_scored, c.score, -np.inf), legal_scored,
-                                          a)
             if j in weights and weights[j].sum() > 0:
                 a, offset = mean_choice(st, weights[j], layer)
+            else:
+                legal_scored = np.isfinite(c.score) & (c.reason == LEGAL)
+                offset = tracking.refine_peak(np.where(legal_scored, c.score, -np.inf),
+                                              legal_scored, a)
             word = REACQUIRED if j in breaks else OK
             note = c.note or ("re-acquired: no admissible path from the previous frame"
                               if j in breaks else "")
