@@ -141,7 +141,7 @@ class SegmentState:
     face_shapes: tuple[FaceShape | None, FaceShape | None] = (None, None)
     # (frame, (left, right) face areas, head point) of the last frame, before the views agreed,
     # with the hand a blob of its own in both views: faces that held no hand (see
-    # `_merged_since_apart`).
+    # `_grown_since_apart`).
     apart: tuple[int, tuple[float, float], np.ndarray] | None = None
 
     @property
@@ -649,15 +649,31 @@ def _side_hidden_face(views: list[ViewResult], faces: tuple[BlobPart, BlobPart],
     return out
 
 
-def _merged_since_apart(areas_px: tuple[float, float], state: SegmentState, frame: int,
-                        tolerance: float) -> bool:
-    """Have both faces grown by more than `tolerance` (a fraction) since the hand was last apart
-    from them (`SegmentState.apart`, at most `_AGREED_MAX_AGE` frames ago)? Then the hand lies
-    on the face in both views, and the two merged blobs may even agree (hard 1618's did, its
-    head 90 mm short for 12 frames: a hand in front of the face is nearer the cameras)."""
+def _grown_since_apart(areas_px: tuple[float, float], state: SegmentState, frame: int,
+                       tolerance: float) -> tuple[bool, bool]:
+    """Per view, has the face grown by more than `tolerance` (a fraction) since the hand was
+    last apart from both faces (`SegmentState.apart`, at most `_AGREED_MAX_AGE` frames ago)?
+    Then the hand lies on that view's face. In both views the two merged blobs may even agree
+    (hard 1618's did, its head 90 mm short for 12 frames: a hand in front of the face is nearer
+    the cameras); in one, the pair of a whole face and a merged one is far off in depth (hard
+    1618 again, 237 mm too deep for 11 frames)."""
     if state.apart is None or frame - state.apart[0] > _AGREED_MAX_AGE:
-        return False
-    return all(a > (1.0 + tolerance) * b for a, b in zip(areas_px, state.apart[1], strict=True))
+        return False, False
+    grown = tuple(bool(a > (1.0 + tolerance) * b)
+                  for a, b in zip(areas_px, state.apart[1], strict=True))
+    return grown[0], grown[1]
+
+
+def _merged_in_one_view(areas_px: tuple[float, float], state: SegmentState,
+                        grown: tuple[bool, bool], tolerance: float) -> int | None:
+    """The view (0 left, 1 right) whose face alone has grown since the hand was apart
+    (`_grown_since_apart`), the other's within `tolerance` of its area then; None if not so."""
+    if grown[0] == grown[1] or state.apart is None:
+        return None
+    merged = 0 if grown[0] else 1
+    other = 1 - merged
+    whole = abs(float(np.log(areas_px[other] / state.apart[1][other]))) <= np.log1p(tolerance)
+    return merged if whole else None
 
 
 # `subject_skin`: the largest hole in the changed pixels that is taken for a speckle.
@@ -947,7 +963,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         matched = bool(np.all(np.isfinite(ref)) and faces_agree(*areas, ref, rig,
                                                                   tolerance=tol / 2))
         watch_apart = not recent and apart
-        merged = not recent and not apart and _merged_since_apart(areas, state, frame, tol)
+        grown = (False, False) if recent or apart else \
+            _grown_since_apart(areas, state, frame, tol)
+        merged = all(grown)
+        merged_one = _merged_in_one_view(areas, state, grown, tol)
         agreed = usual and matched and not merged
         # Before the prior is settled the usual areas may be a merged face and hand's (hard
         # 1676 starts with the hand on the right view's face): two faces that match each other
@@ -975,6 +994,13 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         elif merged:
             # The hand has joined both faces: the head is held where it was while apart.
             views = _head_projected(views, np.asarray(state.apart[2], float), rig, (0, 1))
+        elif merged_one is not None and not agreed:
+            # The hand has joined one view's face: the other view's ray, at the head of the
+            # last frame the hand was apart, is the head's.
+            good = 1 - merged_one
+            X = point_on_ray_near(rig.camera(CAMERAS[good]), views[good].head_px,
+                                  np.asarray(state.apart[2], float))
+            views = _head_projected(views, X, rig, (merged_one,))
     for v in views:
         head_px.append(v.head_px)
         hand_px.append(v.hand_px)

@@ -452,6 +452,34 @@ def test_a_hand_that_joins_both_faces_before_the_views_ever_agree_leaves_the_hea
     assert state.agreed_frame < 0
 
 
+def test_a_hand_that_joins_one_face_before_the_views_ever_agree_leaves_the_other_s_ray(
+        settings, rig) -> None:
+    # Hard 1618: the arm hides a side of the right view's face, so the views never agree; the
+    # hand, apart from the faces at first, comes onto the right view's face and lies beside
+    # the left's. The pair of a whole face and a merged one was 237-265 mm too deep for 11
+    # frames (the merged blob's centre moved towards the hand; here 107 mm off). Only the right
+    # face has grown since the hand was apart: the head lies on the left view's ray, at the
+    # depth it had then.
+    from armcap_cli.face_memory import point_on_ray_near
+
+    head = np.array([0.0, -150.0, 1800.0])
+    right = rig.camera("right")
+    # Below the right view's face, touching it; beside the left's, apart from it.
+    on_face = point_on_ray_near(right, right.project(head[None])[0] + [-5.0, 25.0],
+                                head + [0.0, 0.0, -500.0])
+
+    def hand(k):
+        return head + [250.0, -250.0, -150.0] if k < 4 else on_face
+
+    def dress(k, images):
+        _sleeve_over_face(images[1], right, head, 0.45)
+
+    results, state = _segment_person(rig, settings, head, hand, 10, dress)
+    for k, res in enumerate(results):
+        assert np.linalg.norm(res.head_mm - head) < 15.0, (k, res.head_mm - head)
+    assert state.agreed_frame < 0
+
+
 def test_whole_faces_off_the_usual_areas_of_a_merged_face_are_not_held(settings, rig) -> None:
     # Hard 1618: the hand lies on the face in both views in the first agreed frames, so the
     # usual areas and the agreed head are the merged blob's; then the hand leaves. Both whole
