@@ -888,8 +888,11 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     hand_blobs, on_face = own_blobs, False
     if min(di, dj) < 0 and seg.hand_on_face and seg.body_template \
             and np.all(np.isfinite(head_mm)):
+        # The face lies at the last agreed head once it is settled; before that at the last
+        # head found, as for the arm test (measured at full resolution, its views checked):
+        # this frame's pair of faces merged with the hand is off (hard 1618's by 237-265 mm).
         off_face = blobs_off_the_face(blobs, frames_bgr, state.agreed_head_mm if settled
-                                      else head_mm, state.body_templates, rig, seg, subject,
+                                      else arm_head, state.body_templates, rig, seg, subject,
                                       state.face_shapes)
         if off_face is not None:
             si, sj = _choose_hand(off_face, hand_win, (-1, -1), rig, shoulder, seg, subject,
@@ -1074,8 +1077,11 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                            for h, v in zip(state.hand_areas, views, strict=True))
     memory = remember_face(state, agreed, (views[0].head_area_px, views[1].head_area_px),
                            head_mm, frame, tolerance=seg.head_area_tolerance)
-    if agreed:
-        # A face both views agree on is whole: remember where its skin lies.
+    if agreed or (watch_apart and np.all(np.isfinite(head_mm))):
+        # A face both views agree on is whole: remember where its skin lies. So is, before the
+        # views have agreed, a face the hand is apart from in both views (`watch_apart`): hard
+        # 1618 never agrees (the arm hides a side of the right view's face), and without a
+        # shape the hand on that face was never split off, the template having learnt the two.
         shapes = list(state.face_shapes)
         for c, cam in enumerate(CAMERAS):
             face = parts[c][0]

@@ -452,19 +452,15 @@ def test_a_hand_that_joins_both_faces_before_the_views_ever_agree_leaves_the_hea
     assert state.agreed_frame < 0
 
 
-def test_a_hand_that_joins_one_face_before_the_views_ever_agree_leaves_the_other_s_ray(
-        settings, rig) -> None:
-    # Hard 1618: the arm hides a side of the right view's face, so the views never agree; the
-    # hand, apart from the faces at first, comes onto the right view's face and lies beside
-    # the left's. The pair of a whole face and a merged one was 237-265 mm too deep for 11
-    # frames (the merged blob's centre moved towards the hand; here 107 mm off). Only the right
-    # face has grown since the hand was apart: the head lies on the left view's ray, at the
-    # depth it had then.
+def _hand_onto_one_face(rig, settings, frames: int):
+    """Hard 1618's start: the arm hides a side of the right view's face, so the views never
+    agree; the hand, apart from the faces in frames 0-3, then lies on the right view's face
+    (below it, touching it) and beside the left's, apart from it. The results, the last state,
+    the head and the hand's point per frame."""
     from armcap_cli.face_memory import point_on_ray_near
 
     head = np.array([0.0, -150.0, 1800.0])
     right = rig.camera("right")
-    # Below the right view's face, touching it; beside the left's, apart from it.
     on_face = point_on_ray_near(right, right.project(head[None])[0] + [-5.0, 25.0],
                                 head + [0.0, 0.0, -500.0])
 
@@ -474,10 +470,32 @@ def test_a_hand_that_joins_one_face_before_the_views_ever_agree_leaves_the_other
     def dress(k, images):
         _sleeve_over_face(images[1], right, head, 0.45)
 
-    results, state = _segment_person(rig, settings, head, hand, 10, dress)
+    results, state = _segment_person(rig, settings, head, hand, frames, dress)
+    return results, state, head, hand
+
+
+def test_a_hand_that_joins_one_face_before_the_views_ever_agree_leaves_the_other_s_ray(
+        settings, rig) -> None:
+    # Hard 1618: the pair of a whole face and a merged one was 237-265 mm too deep for 11
+    # frames (the merged blob's centre moved towards the hand; here 107 mm off). Only the right
+    # face has grown since the hand was apart: the head lies on the left view's ray, at the
+    # depth it had then.
+    results, state, head, _ = _hand_onto_one_face(rig, settings, 10)
     for k, res in enumerate(results):
         assert np.linalg.norm(res.head_mm - head) < 15.0, (k, res.head_mm - head)
     assert state.agreed_frame < 0
+
+
+def test_a_hand_on_one_face_before_the_views_ever_agree_is_split_off_by_its_shape_then(
+        settings, rig) -> None:
+    # Hard 1618 again: with no face shape remembered (the views never agreed) and the body
+    # template learning the face with the hand on it, the hand on the right view's face was
+    # never split off (frames 17-28 missed or 90-153 mm off). The faces' shapes where the hand
+    # was a blob of its own in both views, taken out at the last head seen, leave it.
+    results, _, _, hand = _hand_onto_one_face(rig, settings, 16)
+    for k, res in enumerate(results[8:], start=8):
+        assert res.views[1].hand_blob >= 0, k
+        assert np.linalg.norm(res.hand_mm - hand(k)) < 25.0, (k, res.hand_mm - hand(k))
 
 
 def test_whole_faces_off_the_usual_areas_of_a_merged_face_are_not_held(settings, rig) -> None:
