@@ -137,7 +137,8 @@ class SegmentState:
     headless: int = 0    # frames in a row without a head pair (see `_BOX_RESET_MISSES`)
     # Per camera the hand's area (px) in the last frames it was a blob of its own.
     hand_areas: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
-    # Per camera where the face's skin lay in the last frame the views agreed on it.
+    # Per camera where the face's skin lay in the last frame the views agreed on it (before
+    # they ever have: the last frame the hand was a blob of its own in both).
     face_shapes: tuple[FaceShape | None, FaceShape | None] = (None, None)
     # (frame, (left, right) face areas, head point) of the last frame, before the views agreed,
     # with the hand a blob of its own in both views: faces that held no hand (see
