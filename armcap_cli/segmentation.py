@@ -137,8 +137,8 @@ class SegmentState:
     headless: int = 0    # frames in a row without a head pair (see `_BOX_RESET_MISSES`)
     # Per camera the hand's area (px) in the last frames it was a blob of its own.
     hand_areas: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
-    # Per camera where the face's skin lay in the last frame the views agreed on it (before
-    # they ever have: the last frame the hand was a blob of its own in both).
+    # Per camera where the face's skin lay in the last frame the views agreed on it (or, while
+    # no agreement is recent, the last frame the hand was a blob of its own in both).
     face_shapes: tuple[FaceShape | None, FaceShape | None] = (None, None)
     # (frame, (left, right) face areas, head point) of the last frame, before the views agreed,
     # with the hand a blob of its own in both views: faces that held no hand (see
@@ -1079,8 +1079,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     memory = remember_face(state, agreed, (views[0].head_area_px, views[1].head_area_px),
                            head_mm, frame, tolerance=seg.head_area_tolerance)
     if agreed or (watch_apart and np.all(np.isfinite(head_mm))):
-        # A face both views agree on is whole: remember where its skin lies. So is, before the
-        # views have agreed, a face the hand is apart from in both views (`watch_apart`): hard
+        # A face both views agree on is whole: remember where its skin lies. So is, while no
+        # agreement is recent, a face the hand is apart from in both views (`watch_apart`): hard
         # 1618 never agrees (the arm hides a side of the right view's face), and without a
         # shape the hand on that face was never split off, the template having learnt the two.
         shapes = list(state.face_shapes)
