@@ -7,16 +7,16 @@ SAMPLE := sample_sessions/s1
 
 .PHONY: demo test test-slow lint bench golden sample venv clean
 
-$(VENV)/.installed: pyproject.toml
+$(VENV)/.installed: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev]'
 	touch $@
 
 venv: $(VENV)/.installed
 
 demo: venv
-	$(PY) -m pip install --quiet -e '.[plots]'
+	$(PY) -m pip install --quiet -c constraints.txt -e '.[plots]'
 	$(ARMCAP) info $(SAMPLE)
 	$(ARMCAP) track $(SAMPLE) --evaluate
 	$(ARMCAP) render-overlay $(SAMPLE) --camera both
