@@ -597,6 +597,36 @@ def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.
     return out[0], out[1]
 
 
+# Of the face's area (its remembered shape, else the projected head), how much a blob must cover
+# to be the face's, merged with the hand, where the head's point falls in none.
+_FACE_COVER = 0.2
+
+
+def _blob_over_face(blobs: SkinBlobs, uv_px: np.ndarray, head_mm: np.ndarray, camera,
+                    subject: Subject, shape: FaceShape | None) -> int:
+    """The blob at a head's projection `uv_px` in a view that saw no face: the one whose cell
+    holds it, else the one covering at least `_FACE_COVER` of the face there (its remembered
+    `shape`, else the projected head); -1 for none. The face merged with a hand before it may
+    leave the head's point in a hole of the blob: the eyes, or the hand's edge (hard 1679,
+    frames 93-101 at 8: the blob was taken for the hand, 70-169 mm off)."""
+    k = blob_at(blobs, uv_px)
+    if k >= 0 or not np.all(np.isfinite(uv_px)):
+        return k
+    size = blobs.mask.shape[::-1]
+    face = face_shape_mask(shape, uv_px, size, margin_px=0) if shape is not None else \
+        body_part_mask(head_mm, subject, camera, size, "head")
+    ys, xs = np.nonzero(face)
+    if ys.size == 0:
+        return -1
+    f = blobs.downsample
+    h, w = blobs.labels.shape
+    cells = blobs.labels[np.minimum(ys // f, h - 1), np.minimum(xs // f, w - 1)]
+    counts = np.bincount(cells, minlength=2)
+    counts[0] = 0
+    best = int(np.argmax(counts))
+    return best - 1 if counts[best] > 0 and counts[best] >= _FACE_COVER * ys.size else -1
+
+
 def _head_projected(views: list[ViewResult], head_mm: np.ndarray, rig: StereoRig,
                     cameras: tuple[int, ...]) -> list[ViewResult]:
     """`views` with the head centre of the given cameras (0 left, 1 right) replaced by the
@@ -860,8 +890,9 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     if min(head_idx) < 0 <= max(head_idx):
         unseen = head_idx.index(-1)
         uv = rig.camera(CAMERAS[unseen]).project(np.asarray(head_mm, float)[None])[0]
-        not_hand = tuple(blob_at(blobs[c], uv) if c == unseen else head_idx[c]
-                         for c in range(2))
+        not_hand = tuple(_blob_over_face(blobs[c], uv, head_mm, rig.camera(CAMERAS[c]),
+                                         subject, state.face_shapes[c])
+                         if c == unseen else head_idx[c] for c in range(2))
     # A shirt's skin-coloured stripe joined to the hand is no part of it.
     own_blobs = tuple(split_thin_tails(b, np.flatnonzero(
         (b.areas_px >= seg.hand.min_area_px) & in_window(b, *win)

@@ -2109,3 +2109,41 @@ def test_a_hand_meeting_the_face_in_one_view_before_the_templates_know_the_face_
     assert min(v.hand_blob for v in last.views) >= 0
     assert np.linalg.norm(last.hand_mm - hand(7)) < 30.0
     assert np.linalg.norm(last.head_mm - head) < 15.0
+
+
+
+def test_a_face_merged_with_the_hand_in_one_view_is_no_hand_though_its_point_is_a_hole(
+        settings, rig) -> None:
+    # Hard 1679, frames 93-101: the hand, nearer the cameras, comes before the left view's face
+    # and is one blob with what it leaves of it, apart from the face in the right view. No face
+    # pair (the merged blob's centre is far off the face's), so the head is the right view's;
+    # its projection into the left view fell in a hole of the merged blob (there the hand's
+    # edge; here the eyes, a dark patch), so that blob was not known for the face's and was
+    # taken for the hand whole: 70-169 mm off (here 103 mm). A blob covering the face's shape
+    # there is the face's: it is split, and the hand is what is left.
+    import cv2
+
+    from armcap_cli.face_memory import point_on_ray_near
+
+    head = np.array([0.0, -150.0, 1800.0])
+    left = rig.camera("left")
+    before = point_on_ray_near(left, left.project(head[None])[0] + [-36.0, 4.0],
+                               head + [0.0, 0.0, -400.0])
+
+    def hand(k):
+        t = min(max(k - 9, 0), 3) / 3.0   # beside the face to frame 9, before it from 12
+        return (1 - t) * (head + [250.0, -250.0, -150.0]) + t * before
+
+    def dress(k, images):
+        for c, cam in enumerate(segmentation.CAMERAS):
+            u, v = np.round(rig.camera(cam).project(head[None])[0]).astype(int)
+            cv2.rectangle(images[c], (u - 4, v - 3), (u + 4, v + 3), SHIRT_BGR, -1)
+        u, v = np.round(left.project(hand(k)[None])[0]).astype(int)
+        cv2.ellipse(images[0], (u, v), (24, 24), 0, 0, 360, SKIN_BGR, -1)   # nearer: larger
+
+    results, state = _segment_person(rig, settings, head, hand, 16, dress)
+    assert state.agreed_frame >= 0
+    for k, res in enumerate(results[12:], start=12):
+        assert res.views[0].head_blob < 0 <= res.views[1].head_blob, k   # as in hard 1679
+        assert np.linalg.norm(res.head_mm - head) < 10.0, (k, res.head_mm - head)
+        assert np.linalg.norm(res.hand_mm - hand(k)) < 25.0, (k, res.hand_mm - hand(k))
