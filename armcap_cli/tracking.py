@@ -230,16 +230,31 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 def refine_peak(score: np.ndarray, legal: np.ndarray, i: int) -> float:
-    """Sub-step offset of a peak at i by a parabola through its legal neighbours."""
+    """Sub-step offset of a peak at i, in grid steps within +-0.5: the vertex of the
+    least-squares parabola through i-2..i+2 where all five are legal, else of the parabola
+    through i-1..i+1; 0 where i-1 or i+1 is not legal or the fit is not a peak.
+
+    Five points, not three: the similarity's top is often flat over several steps (s1's frame
+    53: 0.80325, 0.80454, 0.80042), and there a 0.001 change in one neighbour (another CPU's
+    OpenCV kernels move silhouettes by a few pixels) moves the three-point vertex 0.09 step.
+    The five-point fit is 2-3x steadier on such broad tops, and biased towards the grid point
+    by at most 0.14 step on a peak one step wide.
+    """
     n = len(score)
-    lo, hi = (i - 1) % n, (i + 1) % n
-    if not (legal[lo] and legal[hi]):
+    idx = [(i + k) % n for k in range(-2, 3)]
+    if not (legal[idx[1]] and legal[idx[3]]):
         return 0.0
-    a, b, c = score[lo], score[i], score[hi]
-    denom = a - 2.0 * b + c
-    if denom >= -1e-12:
+    if legal[idx[0]] and legal[idx[4]]:
+        y = score[idx]
+        x = np.arange(-2.0, 3.0)
+        slope = float(x @ y) / 10.0                   # sum x^2 = 10
+        curve = float((x * x - 2.0) @ y) / 14.0       # sum (x^2 - 2)^2 = 14
+    else:
+        a, b, c = score[idx[1]], score[i], score[idx[3]]
+        slope, curve = 0.5 * (c - a), 0.5 * (a - 2.0 * b + c)
+    if curve >= -1e-12:
         return 0.0
-    return float(np.clip(0.5 * (a - c) / denom, -0.5, 0.5))
+    return float(np.clip(-slope / (2.0 * curve), -0.5, 0.5))
 
 
 def find_peak(score: np.ndarray, legal: np.ndarray, *, method: str, plateau: float

@@ -235,6 +235,38 @@ def test_find_peak_both_ways() -> None:
     assert i == 60
 
 
+@pytest.mark.parametrize("vertex", [-0.45, -0.2, 0.0, 0.3, 0.49])
+def test_refine_peak_finds_a_parabola_s_vertex_from_five_points_or_three(vertex: float
+                                                                         ) -> None:
+    x = np.arange(12, dtype=float)
+    score = 1.0 - 0.01 * (x - 6 - vertex) ** 2
+    legal = np.ones(12, bool)
+    assert tracking.refine_peak(score, legal, 6) == pytest.approx(vertex, abs=1e-9)
+    legal[8] = False          # at the arc's end: the three points there
+    assert tracking.refine_peak(score, legal, 6) == pytest.approx(vertex, abs=1e-9)
+    legal[7] = False          # no legal neighbour on one side: the grid point
+    assert tracking.refine_peak(score, legal, 6) == 0.0
+    assert tracking.refine_peak(-score, np.ones(12, bool), 6) == 0.0   # a valley is no peak
+
+
+def test_refine_peak_is_steady_on_a_flat_top() -> None:
+    # A top as flat as s1's frame 53 (its second difference -0.0054), each similarity
+    # jittered by 0.001 (as silhouettes a few pixels apart on another CPU jitter it): the
+    # offset moves 2-3x less than a three-point parabola's would.
+    rng = np.random.default_rng(3)
+    x = np.arange(20, dtype=float)
+    top = 0.8 + 0.05 * np.exp(-0.5 * ((x - 10.2) / 3.0) ** 2)
+    legal = np.ones(20, bool)
+    five, three = [], []
+    for _ in range(400):
+        s = top + rng.normal(0.0, 0.001, 20)
+        five.append(tracking.refine_peak(s, legal, 10))
+        a, b, c = s[9:12]
+        three.append(float(np.clip(0.5 * (a - c) / (a - 2 * b + c), -0.5, 0.5)))
+    assert np.std(five) < 0.5 * np.std(three), (np.std(five), np.std(three))
+    assert abs(np.mean(five) - 0.2) < 0.03
+
+
 # ---------------------------------------------------------------------------- one frame
 
 
