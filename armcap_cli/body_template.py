@@ -80,13 +80,13 @@ def body_changes(frame_bgr: np.ndarray, anchor_px: np.ndarray, body_area: np.nda
     Background subtraction cannot see an arm in front of the torso: both are foreground. But
     head and torso are frontoparallel and move with the head, so the torso's own appearance can
     be learnt as the background was: the per-pixel median of the last `history` crops (one
-    every `stride` frames) of the area around the body, placed relative to the projected head
-    point. The arm moves and covers any one torso pixel for a small part of the time, so the
-    median is the torso. A pixel darker or brighter by more than `threshold` grey levels than
-    every template pixel in its 3x3 neighbourhood (half resolution: a pixel's sway and a check
-    pattern's edge are not change) is something in front of the body. Until `min_crops` crops
-    are kept the answer is None (nothing known). Returns the (H, W) bool change mask within
-    `body_area`, and the template for the next frame.
+    every `stride` frames, and every frame until `min_crops` are kept) of the area around the
+    body, placed relative to the projected head point. The arm moves and covers any one torso
+    pixel for a small part of the time, so the median is the torso. A pixel darker or brighter
+    by more than `threshold` grey levels than every template pixel in its 3x3 neighbourhood
+    (half resolution: a pixel's sway and a check pattern's edge are not change) is something in
+    front of the body. Until `min_crops` crops are kept the answer is None (nothing known).
+    Returns the (H, W) bool change mask within `body_area`, and the template for the next frame.
     """
     ys, xs = np.nonzero(body_area)
     if ys.size == 0:
@@ -102,11 +102,16 @@ def body_changes(frame_bgr: np.ndarray, anchor_px: np.ndarray, body_area: np.nda
                               threshold=threshold, min_crops=min_crops)
     age = template.age + 1
     crops, bounds = template.crops, template.bounds
-    if age >= stride or not crops:
+    # A crop every `stride` frames, and every frame until the template is in use: a hand that
+    # reaches the face in the first frames finds it learnt there (from frame 5, not 13), not
+    # learnt with the hand on it (hard 1682's, over the face in frames 5-15). The extra crops
+    # keep the schedule: the same frames are kept once they have left the history.
+    scheduled = age >= stride or not crops
+    if scheduled or len(crops) < min_crops:
         if bounds is not None:
             crop = crop / _frame_gain(crop, bounds[0], bounds[3])   # at the template's light
         # The median changes only with the crops: it is worked out here, once per crop kept.
-        crops, age = (*crops, crop)[-history:], 0
+        crops, age = (*crops, crop)[-history:], 0 if scheduled else age
         bounds = _template_bounds(crops) if len(crops) >= min_crops else None
     return change, BodyTemplate(box, crops, age, bounds)
 

@@ -562,9 +562,9 @@ def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.
     the face's remembered skin away from that is surely the face. Between them, a hand over the
     face looks much like it: the split follows the image's edges (`face_of_merged_skin`). What
     is left of the skin mask is labelled again: the hand, and whatever skin is not the face.
-    Before the template knows the face (five crops, a crop every third frame) no skin is known
-    to have changed, and the face's shape alone takes it out: hard 1648 starts with the hand
-    beside the face, one blob with it in the right view in frames 7 and 8.
+    Before the template knows the face (five crops, one a frame at first) no skin is known
+    to have changed, and the face's shape alone takes it out: a hand beside the face in the
+    first frames, one blob with it in a view.
     """
     out = []
     size = rig.image_size_px

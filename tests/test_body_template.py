@@ -13,7 +13,8 @@ H, W = 240, 320
 TORSO = (slice(60, 220), slice(80, 240))   # rows, columns of the body area (the shirt)
 ANCHOR_PX = np.array([160.0, 40.0])        # the projected head point above it
 WALL = 120.0
-# As segment_frame uses it: a crop every 3rd frame, the last 15 kept, used from the 5th on.
+# As segment_frame uses it: a crop every 3rd frame and every frame until 5 are kept (it is in
+# use from then on); the last 15 kept.
 TEMPLATE = dict(threshold=10.0, history=15, stride=3, min_crops=5)
 # The body's 1 px jitter; a period prime to the stride, so the kept crops see every offset.
 SWAY_PX = [(0, 0), (1, 0), (0, 1), (-1, 0), (0, -1)]
@@ -89,17 +90,18 @@ def _changes(grey: np.ndarray, rng: np.random.Generator, template: body_template
 
 
 def test_nothing_is_known_until_min_crops_crops_are_kept(rng) -> None:
-    # One crop every 3rd frame, the first at once: crops at frames 0, 3, 6, 9, 12. The 5th is
-    # kept at frame 12 after that frame is judged, so the first answer comes at frame 13;
-    # counting frames instead of kept crops would answer at frame 5.
+    # A crop every frame until five are kept (frames 0-4), and one every 3rd frame from the
+    # first (0, 3, 6, ...): frames 0-4, 6, 9, 12, 15. The 5th is kept at frame 4 after that
+    # frame is judged, so the first answer comes at frame 5; a crop every 3rd frame alone would
+    # answer at frame 13 (hard 1682's hand is over the face from frame 5).
     template = body_template.BodyTemplate()
     answers = []
     for _ in range(16):
         change, template = body_template.body_changes(_bgr(_scene(), rng), ANCHOR_PX, _area(),
                                                      template, **TEMPLATE)
         answers.append(change is not None)
-    assert answers == [False] * 13 + [True] * 3
-    assert len(template.crops) == 6   # frames 0, 3, ..., 15
+    assert answers == [False] * 5 + [True] * 11
+    assert len(template.crops) == 9   # frames 0-4, 6, 9, 12, 15
 
 
 def test_a_still_torso_shows_no_change_through_sway_and_noise(rng) -> None:
@@ -179,7 +181,9 @@ def test_an_arm_passing_while_learning_stays_out_of_the_template(rng) -> None:
     # logo sits still on the shirt in every frame. The median keeps the logo and drops the arm:
     # the logo is never change, the arm is found wherever it is, and once it has gone nothing
     # is left behind. Comparing with the first frame would find the arm's first place; a mean
-    # would keep a dark trail of it.
+    # would keep a dark trail of it. In its first frame of use the template is the five frames
+    # before it, three of them with the arm on the rows just behind it: those may still be
+    # change then (the arm's place a frame before), nothing farther and nothing later.
     logo = _bar(slice(60, 220), slice(150, 162))
     area = _area()
     template = body_template.BodyTemplate()
@@ -198,12 +202,14 @@ def test_an_arm_passing_while_learning_stays_out_of_the_template(rng) -> None:
         on_torso = arm & area
         if on_torso.sum() > 20 * 80:   # the arm wholly on the torso
             assert change[on_torso].mean() > 0.7, k
-        assert change[area & ~arm].mean() < 0.02, k
+        behind = _bar(slice(60 + 8 * (k - 1), 60 + 8 * k), slice(0, W)) if seen == 1 else \
+            np.zeros((H, W), bool)
+        assert change[area & ~arm & ~behind].mean() < 0.02, k
         # Within a few px of the arm the closing may join it to a sliver of change (the
         # torso's edge swaying by 1 px next to the logo): the logo beyond that, never.
         near = _bar(slice(52 + 8 * k, 88 + 8 * k), slice(0, W))
         assert not change[logo & ~near].any(), k
-    assert seen == 22 - 13
+    assert seen == 22 - 5
     grey = _scene()
     grey[logo] = 200.0
     assert _changes(grey, rng, template)[area].mean() < 0.01
