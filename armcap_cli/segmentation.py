@@ -165,6 +165,14 @@ class SegmentState:
 # may be to stand in for a view.
 _AREA_HISTORY = 15
 _AGREED_MAX_AGE = 30
+# How old (frames) the last agreed head may be to lend its depth to the ray of a view whose face
+# is whole while the other's alone is off its usual area. Only the depth is borrowed (the ray
+# follows the head across), and a standing subject's head keeps its depth: hard 1685's raised
+# arm lies over the side of the right view's face for 40 frames, and from the 31st the pair of
+# centroids was 50-67 mm too near. Such frames are no disagreement (`remember_face`), so the
+# usual areas they rest on stay. Holding the whole head point, and the other rules, keep
+# `_AGREED_MAX_AGE` (60 for all of them sent hard 1652's head 250 mm off).
+_ONE_VIEW_MAX_AGE = 60
 # A head moves about a millimetre a frame, and its depth rests on the faces' centres to a pixel
 # (some 45 mm a pixel of disparity at 1.7 m): the last agreed head is the median of the last
 # few agreed points, so that one face partly hidden yet agreeing (a hand over its edge takes
@@ -175,18 +183,20 @@ _AGREED_HEADS_SPAN = 15
 
 
 def remember_face(state: SegmentState, agreed: bool | None, areas_px: tuple[float, float],
-                  head_mm: np.ndarray, frame: int, *, tolerance: float) -> SegmentState:
+                  head_mm: np.ndarray, frame: int, *, tolerance: float,
+                  explained: bool = False) -> SegmentState:
     """`state` with the face memory updated after a frame: an agreed face (`agreed` True) adds
     its areas to each view's history and its head point to the last agreed heads (whose
     median is `agreed_head_mm`, see `_AGREED_HEADS`); a face in both views that did not agree
     (False) counts one more frame of disagreement (None: no face in both, the count starts
-    again). After more than `_AGREED_MAX_AGE` disagreeing frames in a row the histories are
-    learnt again: longer than the last agreed head may stand in for the face, the usual areas
-    were learnt from faces that were not whole (a session that starts with the hand at the
-    face), or the face has changed. The old histories are kept aside: where the
-    first face agreed on again is within half of `tolerance` (a fraction) of their usual areas
-    in both views, it is the face they knew (a hand held at the face for long), and they come
-    back."""
+    again; `explained`: one view's face is off its usual area and the other's whole, which is
+    no disagreement and leaves the count). After more than `_AGREED_MAX_AGE` disagreeing frames
+    in a row the histories are learnt again: longer than the last agreed head may stand in for
+    the face, the usual areas were learnt from faces that were not whole (a session that
+    starts with the hand at the face), or the face has changed. The old histories are kept
+    aside: where the first face agreed on again is within half of `tolerance` (a fraction) of
+    their usual areas in both views, it is the face they knew (a hand held at the face for
+    long), and they come back."""
     if agreed:
         old = state.head_areas
         if not any(old) and all(
@@ -197,7 +207,7 @@ def remember_face(state: SegmentState, agreed: bool | None, areas_px: tuple[floa
                       for h, a in zip(old, areas_px, strict=True))
         heads = (*state.agreed_heads, (frame, np.asarray(head_mm, float)))[-_AGREED_HEADS:]
         return replace(state, head_areas=(areas[0], areas[1]), agreed_heads=heads, disagreed=0)
-    disagreed = 0 if agreed is None else state.disagreed + 1
+    disagreed = 0 if agreed is None else state.disagreed + (not explained)
     if disagreed > _AGREED_MAX_AGE:
         earlier = state.head_areas if any(state.head_areas) else state.earlier_head_areas
         return replace(state, head_areas=((), ()), earlier_head_areas=earlier, disagreed=0)
@@ -984,7 +994,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         seen = 1 - head_idx.index(-1)
         head_mm = point_on_ray_near(rig.camera(CAMERAS[seen]), views[seen].head_px, prior)
         views = _head_projected(views, head_mm, rig, (1 - seen,))
-    agreed = None
+    agreed, off = None, None
     apart = not on_face and min(hand_idx) >= 0   # the hand a blob of its own in both
     watch_apart = False
     if seg.head_view_check and min(head_idx) >= 0 and not face_held:
@@ -1006,7 +1016,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         # Before the prior is settled the usual areas may be a merged face and hand's (hard
         # 1676 starts with the hand on the right view's face): two faces that match each other
         # are whole, though one is off its usual area.
-        off = None if agreed or not recent or (matched and not settled) else \
+        lends = state.agreed_frame >= 0 and frame - state.agreed_frame <= _ONE_VIEW_MAX_AGE
+        off = None if agreed or not lends or (matched and not settled) else \
             one_view_face(areas, state.head_areas, tolerance=tol)
         if off is not None:
             # A face half hidden by the arm (or merged with the hand) in one view: its centre
@@ -1108,7 +1119,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         hand_areas = tuple((*h, float(v.hand_area_px))[-_HAND_AREA_HISTORY:]
                            for h, v in zip(state.hand_areas, views, strict=True))
     memory = remember_face(state, agreed, (views[0].head_area_px, views[1].head_area_px),
-                           head_mm, frame, tolerance=seg.head_area_tolerance)
+                           head_mm, frame, tolerance=seg.head_area_tolerance,
+                           explained=off is not None)
     if agreed or (watch_apart and np.all(np.isfinite(head_mm))):
         # A face both views agree on is whole: remember where its skin lies. So is, while no
         # agreement is recent, a face the hand is apart from in both views (`watch_apart`): hard

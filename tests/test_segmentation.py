@@ -2147,3 +2147,28 @@ def test_a_face_merged_with_the_hand_in_one_view_is_no_hand_though_its_point_is_
         assert res.views[0].head_blob < 0 <= res.views[1].head_blob, k   # as in hard 1679
         assert np.linalg.norm(res.head_mm - head) < 10.0, (k, res.head_mm - head)
         assert np.linalg.norm(res.hand_mm - hand(k)) < 25.0, (k, res.hand_mm - hand(k))
+
+
+def test_the_last_agreed_head_lends_its_depth_while_the_arm_hides_a_little_of_one_face(
+        settings, rig) -> None:
+    # Hard 1685: after the views agree, the raised arm lies over the side of the right view's
+    # face for 40 frames and takes 13-20 % of its area: too little for the free-edge centre,
+    # enough to be off its usual area while the left face is whole. The left view's ray at the
+    # last agreed head's depth is the head. Those frames are explained, not disagreements that
+    # should make the face's usual areas be learnt again after 30 of them, and the depth may be
+    # borrowed for 60: the pair of centroids was 50-67 mm too near from the 31st frame on
+    # (7 mm here, where the face is smaller in the image).
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [250.0, 250.0, -150.0]
+
+    def sleeve(k, images):
+        if k >= 12:
+            _sleeve_over_face(images[1], rig.camera("right"), head, 0.58)
+
+    results, state = _segment_person(rig, settings, head, hand, 56, sleeve)
+    assert state.agreed_frame == 11
+    assert [len(h) for h in state.head_areas] == [12, 12]   # the usual areas were kept
+    areas = [res.views[1].head_area_px / results[5].views[1].head_area_px for res in results]
+    assert all(0.8 < a < 0.9 for a in areas[12:]), areas   # off its usual area, little
+    for k, res in enumerate(results):
+        assert np.linalg.norm(res.head_mm - head) < 3.0, (k, res.head_mm - head)
