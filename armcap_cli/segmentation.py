@@ -1021,7 +1021,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             one_view_face(areas, state.head_areas, tolerance=tol)
         if off is not None:
             # A face half hidden by the arm (or merged with the hand) in one view: its centre
-            # there is not the face's. The other view's ray, at the last agreed head, is.
+            # there is not the face's. The other view's ray, at its point nearest the last
+            # agreed head (at most `_ONE_VIEW_MAX_AGE` frames old: in effect its depth), is.
             good = 1 - off
             X = point_on_ray_near(rig.camera(CAMERAS[good]), views[good].head_px,
                                   state.agreed_head_mm)
