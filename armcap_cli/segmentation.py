@@ -186,17 +186,17 @@ def remember_face(state: SegmentState, agreed: bool | None, areas_px: tuple[floa
                   head_mm: np.ndarray, frame: int, *, tolerance: float,
                   explained: bool = False) -> SegmentState:
     """`state` with the face memory updated after a frame: an agreed face (`agreed` True) adds
-    its areas to each view's history and its head point to the last agreed heads (whose
-    median is `agreed_head_mm`, see `_AGREED_HEADS`); a face in both views that did not agree
-    (False) counts one more frame of disagreement (None: no face in both, the count starts
-    again; `explained`: one view's face is off its usual area and the other's whole, which is
-    no disagreement and leaves the count). After more than `_AGREED_MAX_AGE` disagreeing frames
-    in a row the histories are learnt again: longer than the last agreed head may stand in for
-    the face, the usual areas were learnt from faces that were not whole (a session that
-    starts with the hand at the face), or the face has changed. The old histories are kept
-    aside: where the first face agreed on again is within half of `tolerance` (a fraction) of
-    their usual areas in both views, it is the face they knew (a hand held at the face for
-    long), and they come back."""
+    its areas to each view's history and its head point to the last agreed heads (whose median
+    is `agreed_head_mm`, see `_AGREED_HEADS`); a face in both views that did not agree (False)
+    counts one more frame of disagreement (None: no face in both, the count starts again;
+    `explained`: one view's face stands in for the other's, which is off its usual area, by far
+    the more of the two: no disagreement, and the count stays). After more than
+    `_AGREED_MAX_AGE` disagreeing frames in a row the histories are learnt again: longer than
+    the last agreed head may stand in for the face, the usual areas were learnt from faces that
+    were not whole (a session that starts with the hand at the face), or the face has changed.
+    The old histories are kept aside: where the first face agreed on again is within half of
+    `tolerance` (a fraction) of their usual areas in both views, it is the face they knew (a
+    hand held at the face for long), and they come back."""
     if agreed:
         old = state.head_areas
         if not any(old) and all(
@@ -1019,6 +1019,15 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         lends = state.agreed_frame >= 0 and frame - state.agreed_frame <= _ONE_VIEW_MAX_AGE
         off = None if agreed or not lends or (matched and not settled) else \
             one_view_face(areas, state.head_areas, tolerance=tol)
+        if off is None and lends and not recent and not agreed and not matched \
+                and faces_off_usual(areas, state.head_areas, tolerance=tol):
+            # Both faces off, too long after the last agreement to hold the head point: the
+            # face hidden far the least (by under half as much) lends its ray, at the last
+            # agreed head's depth. Hard 1685 frames 83-85: the arm over a tenth of the left
+            # face and a quarter of the right; the pair of centroids was 44-51 mm too near.
+            dev = [off_usual(a, h) for a, h in zip(areas, state.head_areas, strict=True)]
+            if None not in dev and max(dev) > 2 * min(dev):
+                off = int(np.argmax(dev))
         if off is not None:
             # A face half hidden by the arm (or merged with the hand) in one view: its centre
             # there is not the face's. The other view's ray, at its point nearest the last

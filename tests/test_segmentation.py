@@ -2172,3 +2172,30 @@ def test_the_last_agreed_head_lends_its_depth_while_the_arm_hides_a_little_of_on
     assert all(0.8 < a < 0.9 for a in areas[12:]), areas   # off its usual area, little
     for k, res in enumerate(results):
         assert np.linalg.norm(res.head_mm - head) < 3.0, (k, res.head_mm - head)
+
+
+def test_the_last_agreed_head_lends_its_depth_to_the_face_hidden_the_least(settings, rig
+                                                                           ) -> None:
+    # Hard 1685 frames 83-85, 34 frames after the last agreement: the arm covers the side of
+    # the right view's face by a quarter and now the left one's by a tenth, both off their
+    # usual areas. Too late to hold the head point; the face hidden far the least lends its
+    # ray, at the last agreed head's depth (the pair of centroids was 44-51 mm too near).
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [250.0, 250.0, -150.0]
+
+    def sleeve(k, images):
+        if k >= 12:
+            _sleeve_over_face(images[1], rig.camera("right"), head, 0.58 if k < 45 else 0.4)
+        if k >= 45:
+            _sleeve_over_face(images[0], rig.camera("left"), head, 0.68)
+
+    results, state = _segment_person(rig, settings, head, hand, 52, sleeve)
+    assert state.agreed_frame == 11
+    areas = [[res.views[c].head_area_px / results[5].views[c].head_area_px for c in (0, 1)]
+             for res in results]
+    assert all(0.85 < a[0] < 0.93 and 0.7 < a[1] < 0.78 for a in areas[45:]), areas[45:]
+    for k, res in enumerate(results):
+        # The depth from the left view's ray at the agreed head's; across, its centroid moved
+        # away from the sleeve by 4 mm (the old code: the same, and 6 mm too near).
+        assert abs(res.head_mm[2] - head[2]) < 2.0, (k, res.head_mm - head)
+        assert np.linalg.norm(res.head_mm - head) < 6.0, (k, res.head_mm - head)
