@@ -116,6 +116,20 @@ def one_view_face(areas_px: tuple[float, float], history: tuple[tuple[float, ...
     return None
 
 
+def face_hidden_more(areas_px: tuple[float, float], history: tuple[tuple[float, ...], ...],
+                     *, tolerance: float) -> int | None:
+    """Of two faces both may be off their usual areas, the view (0 left, 1 right) whose face is
+    off its own recent median by more than `tolerance` (a fraction) and by over twice as much
+    as the other's; None otherwise, and while a history is shorter than `_AREA_MIN_HISTORY`."""
+    dev = [off_usual(a, h) for a, h in zip(areas_px, history, strict=True)]
+    if None in dev:
+        return None
+    for c in (0, 1):
+        if dev[c] > np.log1p(tolerance) and dev[c] > 2 * dev[1 - c]:
+            return c
+    return None
+
+
 def faces_off_usual(areas_px: tuple[float, float], history: tuple[tuple[float, ...], ...],
                     *, tolerance: float) -> bool:
     """Is either view's face area off its own recent median by more than `tolerance` (a

@@ -37,6 +37,7 @@ from armcap_cli.edge_coverage import coverage_centroid
 from armcap_cli.face_memory import (
     FaceShape,
     area_ratio,
+    face_hidden_more,
     face_shape,
     face_shape_mask,
     faces_agree,
@@ -1019,15 +1020,12 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         lends = state.agreed_frame >= 0 and frame - state.agreed_frame <= _ONE_VIEW_MAX_AGE
         off = None if agreed or not lends or (matched and not settled) else \
             one_view_face(areas, state.head_areas, tolerance=tol)
-        if off is None and lends and not recent and not agreed and not matched \
-                and faces_off_usual(areas, state.head_areas, tolerance=tol):
+        if off is None and lends and not recent and not agreed and not matched:
             # Both faces off, too long after the last agreement to hold the head point: the
             # face hidden far the least (by under half as much) lends its ray, at the last
             # agreed head's depth. Hard 1685 frames 83-85: the arm over a tenth of the left
             # face and a quarter of the right; the pair of centroids was 44-51 mm too near.
-            dev = [off_usual(a, h) for a, h in zip(areas, state.head_areas, strict=True)]
-            if None not in dev and max(dev) > 2 * min(dev):
-                off = int(np.argmax(dev))
+            off = face_hidden_more(areas, state.head_areas, tolerance=tol)
         if off is not None:
             # A face half hidden by the arm (or merged with the hand) in one view: its centre
             # there is not the face's. The other view's ray, at its point nearest the last

@@ -993,6 +993,17 @@ def test_a_face_half_hidden_soon_after_the_start_is_noticed_in_its_view() -> Non
     assert face_memory.one_view_face((3897.0, 3041.0), short, tolerance=0.2) is None
 
 
+def test_of_two_faces_off_their_usual_areas_the_one_hidden_far_more_is_named() -> None:
+    # Hard 1685 frames 83-85: a tenth of the left face hidden, a quarter of the right.
+    usual = ((3180.0,) * 6, (2870.0,) * 6)
+    assert face_memory.face_hidden_more((2868.0, 2175.0), usual, tolerance=0.2) == 1
+    assert face_memory.face_hidden_more((2175.0, 2800.0), usual, tolerance=0.2) == 0
+    assert face_memory.face_hidden_more((2700.0, 2300.0), usual, tolerance=0.2) is None   # alike
+    assert face_memory.face_hidden_more((3180.0, 2500.0), usual, tolerance=0.2) is None   # little
+    short = (usual[0][:2], usual[1][:2])
+    assert face_memory.face_hidden_more((2868.0, 2175.0), short, tolerance=0.2) is None
+
+
 def test_the_last_agreed_head_is_the_median_of_the_last_few() -> None:
     # Hard 1615 frame 56: a hand over the face's edge takes 8 % of its area in one view, the
     # faces still agree, but the centre moved 3 px and the head 70 mm in depth; held for the 16
