@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 
 from armcap_cli import body
+from armcap_cli.arrays import channels_f32
 from armcap_cli.config import Subject
 
 # Silhouette values (see silhouettes.py).
@@ -40,8 +41,11 @@ def background_difference(frame_bgr: np.ndarray, background_bgr: np.ndarray, *,
     global brightness gain (`brightness_gain`, unless given) is undone."""
     gain = np.asarray(brightness_gain(frame_bgr, background_bgr) if gain is None else gain,
                       np.float32)
-    diff = np.abs(frame_bgr.astype(np.float32) - background_bgr.astype(np.float32) * gain)
-    return diff.max(axis=-1)
+    # Channel by channel: numpy's max over a last axis of three is as slow as its broadcast.
+    b, g, r = (cv2.absdiff(f, room) for f, room in zip(channels_f32(frame_bgr),
+                                                     channels_f32(background_bgr, gain),
+                                                     strict=True))
+    return cv2.max(cv2.max(b, g), r)
 
 
 # `room_change`: the noise is never taken for less than this many grey levels (an 8-bit

@@ -8,16 +8,19 @@ from dataclasses import replace
 
 import numpy as np
 
+from armcap_cli.arrays import channels_f32
 from armcap_cli.clothes_colour import cell_index
 from armcap_cli.config import SkinSettings
 
 
-def chromaticity(frame_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Chromatic colours r = R/c, g = G/c and the intensity c = R+G+B, each (H, W) float32."""
-    f = frame_bgr.astype(np.float32)
-    c = f[..., 0] + f[..., 1] + f[..., 2]
+def chromaticity(frame_bgr: np.ndarray, gain_bgr: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Chromatic colours r = R/c, g = G/c and the intensity c = R+G+B, each (H, W) float32, of
+    `frame_bgr` (H, W, 3) with its channels times `gain_bgr` (3,) when given."""
+    b, g, r = channels_f32(frame_bgr, gain_bgr)
+    c = b + g + r
     inv = 1.0 / np.maximum(c, 1.0)
-    return f[..., 2] * inv, f[..., 1] * inv, c
+    return r * inv, g * inv, c
 
 
 def balance_gains(backgrounds_bgr: tuple[np.ndarray, np.ndarray], *, max_gain: float,
@@ -50,7 +53,8 @@ def balance_gains(backgrounds_bgr: tuple[np.ndarray, np.ndarray], *, max_gain: f
 
 def frame_intensity(frame_bgr: np.ndarray) -> np.ndarray:
     """(H, W) float32 R+G+B."""
-    return frame_bgr.astype(np.float32).sum(axis=-1)
+    b, g, r = channels_f32(frame_bgr)
+    return b + g + r
 
 
 def skin_mask(frame_bgr: np.ndarray, skin: SkinSettings, gain_bgr: np.ndarray | None = None,
@@ -63,9 +67,7 @@ def skin_mask(frame_bgr: np.ndarray, skin: SkinSettings, gain_bgr: np.ndarray | 
     square, bool) marks chromaticity cells of the box that are the subject's clothes
     (`clothes_colour.clothes_cells`): their pixels are not skin either.
     """
-    if gain_bgr is not None:
-        frame_bgr = frame_bgr.astype(np.float32) * np.asarray(gain_bgr, np.float32)
-    r, g, c = chromaticity(frame_bgr)
+    r, g, c = chromaticity(frame_bgr, gain_bgr)
     mask = ((r >= skin.r_min) & (r <= skin.r_max) & (g >= skin.g_min) & (g <= skin.g_max)
             & (c >= skin.min_intensity))
     if not_skin is not None:
@@ -211,8 +213,7 @@ def face_colours(frame_bgr: np.ndarray, gain_bgr: np.ndarray, bbox_px: np.ndarra
     x0, y0, x1, y1 = (int(v) for v in bbox_px)
     if x1 <= x0 or y1 <= y0:
         return None
-    patch = frame_bgr[y0:y1, x0:x1].astype(np.float32) * np.asarray(gain_bgr, np.float32)
-    r, g, c = chromaticity(patch)
+    r, g, c = chromaticity(frame_bgr[y0:y1, x0:x1], gain_bgr)
     lim = _widened_box(skin, skin.adapt_max_widening)
     sel = ((r >= lim[0]) & (r <= lim[1]) & (g >= lim[2]) & (g <= lim[3])
            & (c >= skin.min_intensity) & changed[y0:y1, x0:x1])
@@ -242,8 +243,7 @@ def room_colours(background_bgr: np.ndarray, gain_bgr: np.ndarray, min_intensity
                  step: int = 4) -> np.ndarray:
     """(2, N) balanced chromaticities r, g of the empty room's bright enough pixels, every
     `step`-th row and column."""
-    px = background_bgr[::step, ::step].astype(np.float32) * np.asarray(gain_bgr, np.float32)
-    r, g, c = chromaticity(px)
+    r, g, c = chromaticity(background_bgr[::step, ::step], gain_bgr)
     keep = c >= min_intensity
     return np.stack([r[keep], g[keep]])
 
@@ -260,7 +260,6 @@ def clothes_colours(frame_bgr: np.ndarray, gain_bgr: np.ndarray, clothes: np.nda
     ys, xs = np.nonzero(clothes[::2, ::2])
     if ys.size < min_pixels:
         return None
-    px = frame_bgr[2 * ys, 2 * xs].astype(np.float32) * np.asarray(gain_bgr, np.float32)
-    r, g, c = chromaticity(px[None])
-    keep = c[0] >= min_intensity
-    return (r[0][keep], g[0][keep]) if keep.sum() >= min_pixels else None
+    r, g, c = chromaticity(frame_bgr[2 * ys, 2 * xs], gain_bgr)
+    keep = c >= min_intensity
+    return (r[keep], g[keep]) if keep.sum() >= min_pixels else None

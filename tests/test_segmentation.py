@@ -52,6 +52,31 @@ def test_skin_mask_thresholds_chromaticity_and_darkness(settings) -> None:
     assert skin_colour.skin_mask(img, skin).tolist() == [[True, False, False, False, False]]
 
 
+def test_channel_by_channel_arithmetic_gives_the_whole_image_formulas_to_the_bit() -> None:
+    # Chromaticity, intensity and the difference from the room are worked out one channel at a
+    # time (numpy is slow over a last axis of three); they must be the numbers of the float32
+    # formulas on the whole image, bit for bit, gains in B, G, R order: a centre a hundredth of
+    # a pixel off moves a point in depth, and the golden trajectories with it.
+    rng = np.random.default_rng(5)
+    frame = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
+    room = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
+    gain = np.array([1.013, 0.987, 1.021])
+    g32 = gain.astype(np.float32)
+    for img in (frame, frame[3:30:2, 5:50:3], frame[5, :20][None]):
+        f = img.astype(np.float32) * g32
+        c = f[..., 0] + f[..., 1] + f[..., 2]
+        inv = 1.0 / np.maximum(c, 1.0)
+        r_, g_, c_ = skin_colour.chromaticity(img, gain)
+        assert np.array_equal(r_, f[..., 2] * inv) and np.array_equal(g_, f[..., 1] * inv)
+        assert np.array_equal(c_, c)
+        assert np.array_equal(skin_colour.frame_intensity(img),
+                              img.astype(np.float32).sum(axis=-1))
+    diff = foreground.background_difference(frame, room, gain=gain)
+    assert diff.dtype == np.float32
+    assert np.array_equal(diff, np.abs(frame.astype(np.float32) - room.astype(np.float32) * g32
+                                       ).max(axis=-1))
+
+
 def test_two_cameras_of_different_white_balance_see_the_same_skin(settings) -> None:
     # The same room through two white balances (the right camera warmer, a gain per channel).
     # Unbalanced, a pale wall at the box's edge is skin in the right camera only; balanced from
