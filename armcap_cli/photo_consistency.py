@@ -66,14 +66,16 @@ def _patches(grey: np.ndarray, uv_px: np.ndarray, half_px: int) -> tuple[np.ndar
     """Square patches (..., n, n) of `grey` about the pixels `uv_px` (..., 2); whether each lies
     wholly inside the image (...,)."""
     h, w = grey.shape
-    offsets = np.arange(-half_px, half_px + 1)
     with np.errstate(invalid="ignore"):
         u = np.rint(uv_px[..., 0])
         v = np.rint(uv_px[..., 1])
         inside = (u >= half_px) & (u < w - half_px) & (v >= half_px) & (v < h - half_px)
-    ui = np.where(inside, u, half_px).astype(np.int64)[..., None, None] + offsets[None, :]
-    vi = np.where(inside, v, half_px).astype(np.int64)[..., None, None] + offsets[:, None]
-    return grey[vi, ui], inside
+    # Each patch is a window of the image's view of all n x n windows: one index per patch, not
+    # n x n of them (a third of the time).
+    windows = np.lib.stride_tricks.sliding_window_view(grey, (2 * half_px + 1,) * 2)
+    ui = np.where(inside, u, half_px).astype(np.int64) - half_px
+    vi = np.where(inside, v, half_px).astype(np.int64) - half_px
+    return windows[vi, ui], inside
 
 
 def patch_ncc(grey_left: np.ndarray, grey_right: np.ndarray, uv_left_px: np.ndarray,
