@@ -358,6 +358,24 @@ _ARM_END_MARGIN = 0.1
 _ARM_END_SEEN = arm_end.BODY_VALUE + _ARM_END_MARGIN
 
 
+def reach_shoulders(head_mm: np.ndarray, state: SegmentState, *, recent: bool, last: bool,
+                    subject: Subject) -> np.ndarray:
+    """(3, 3) the shoulders a hand must be within an arm's reach of one of (`_choose_hand`):
+    that of this frame's head pair `head_mm`, of the last agreed head while it is `recent`,
+    and of the last frame's head (`SegmentState.head_mm`) while it is the `last`; NaN rows
+    where not.
+
+    The head pair's centres may be off where the hand meets the face (the view checks correct
+    them later). The last frame's head is the one measured, checked and held: 46 frames after
+    the views last agreed, easy 1628's pair of faces, one merged with the hand, put the head
+    240 mm too deep, and the hand split off the face was out of reach of its shoulder.
+    """
+    none = np.full(3, np.nan)
+    return np.array([body.shoulder_from_head(head_mm, subject),
+                     body.shoulder_from_head(state.agreed_head_mm, subject) if recent else none,
+                     body.shoulder_from_head(state.head_mm, subject) if last else none])
+
+
 def _choose_hand(blobs: tuple[SkinBlobs, SkinBlobs], windows, exclude: tuple[int, int],
                  rig: StereoRig, shoulder_mm: np.ndarray, seg: SegmentSettings,
                  subject: Subject, ends_arm=None) -> tuple[int, int]:
@@ -890,11 +908,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     hi, hj, head_mm = _choose_head(blobs, head_win, rig, fg, seg, subject, prior)
     head_idx = (hi, hj)
     ref_head = head_mm if np.all(np.isfinite(head_mm)) else state.head_mm
-    # The head pair's centres may be off where the hand meets the face (the view checks below
-    # correct them): a hand within reach of the last agreed head's shoulder is in reach too.
-    shoulder = np.array([body.shoulder_from_head(ref_head, subject),
-                         body.shoulder_from_head(state.agreed_head_mm, subject) if recent
-                         else np.full(3, np.nan)])
+    last = state.head_frame >= 0 and frame - state.head_frame <= _LAST_HEAD_MAX_AGE
+    shoulder = reach_shoulders(ref_head, state, recent=recent, last=last, subject=subject)
     # A head seen in one view only: the other view's blob over its projection is that view's
     # face, merged with the hand (so no face-shaped pair), and no hand by itself.
     not_hand = head_idx
@@ -912,10 +927,9 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     # The arm test's head: the last frame's, measured at full resolution, while it is recent;
     # this frame's pair from the grid's centres can be 100 mm off in depth (easy 1607, frame 0),
     # too far to say that no legal arm reaches a hand.
-    measured = state.head_frame >= 0 and frame - state.head_frame <= _LAST_HEAD_MAX_AGE
-    arm_head = state.head_mm if measured else ref_head
+    arm_head = state.head_mm if last else ref_head
     ends_arm = None if limits is None or not np.all(np.isfinite(arm_head)) else \
-        _arm_end_test(arm_head, fg, rig, seg, subject, limits, unreachable_is_no_hand=measured)
+        _arm_end_test(arm_head, fg, rig, seg, subject, limits, unreachable_is_no_hand=last)
     di, dj = _choose_hand(own_blobs, hand_win, not_hand, rig, shoulder, seg, subject, ends_arm)
     if min(di, dj) >= 0 and ends_arm is not None \
             and (hand_win[0][0] is not None or hand_win[1][0] is not None):

@@ -798,6 +798,38 @@ def test_a_hand_is_in_reach_of_the_last_agreed_heads_shoulder_too(settings, rig)
                                      subject) == (-1, -1)
 
 
+def test_a_hand_is_in_reach_of_the_last_frames_head_long_after_the_last_agreement(settings,
+                                                                                 rig) -> None:
+    # Easy 1628 frames 91-93: the views last agreed 46 frames before, too long ago for the
+    # agreed head to count; this frame's pair of faces, one merged with the hand, is 240 mm too
+    # deep. The last frame's head, held on one view's ray, still says where the shoulder is.
+    seg, subject = settings.segment, settings.subject
+    head = np.array([0.0, -150.0, 1800.0])
+    shoulder = head + np.asarray(subject.shoulder_from_head_mm)
+    reach = subject.upper_arm_mm + subject.forearm_mm
+    hand = shoulder + [0.0, 0.0, -(reach + seg.reach_tolerance_mm - 20.0)]
+    blobs = _disc_blobs(rig, {"left": [hand], "right": [hand]})
+    windows = ((None, np.inf), (None, np.inf))
+    too_deep = head + [0.0, 0.0, 240.0]
+    state = segmentation.SegmentState(head_mm=head, head_frame=90,
+                                      agreed_heads=((45, head + [0.0, 0.0, 400.0]),))
+    rows = segmentation.reach_shoulders(too_deep, state, recent=False, last=True,
+                                        subject=subject)
+    np.testing.assert_allclose(rows[0], shoulder + [0.0, 0.0, 240.0])
+    assert np.all(np.isnan(rows[1]))                 # the agreed head, too old, is none
+    np.testing.assert_allclose(rows[2], shoulder)
+    assert segmentation._choose_hand(blobs, windows, (-1, -1), rig, rows, seg,
+                                     subject) == (0, 0)
+    stale = segmentation.reach_shoulders(too_deep, state, recent=False, last=False,
+                                         subject=subject)
+    assert segmentation._choose_hand(blobs, windows, (-1, -1), rig, stale, seg,
+                                     subject) == (-1, -1)
+    # While recent, the agreed head's row is its shoulder.
+    np.testing.assert_allclose(segmentation.reach_shoulders(
+        too_deep, state, recent=True, last=False, subject=subject)[1],
+        shoulder + [0.0, 0.0, 400.0])
+
+
 def test_a_hand_in_front_of_the_face_is_found_once_the_face_is_taken_out(settings, rig) -> None:
     # A face learnt by the body template; then a hand, a brighter skin, over its right side:
     # one skin blob with the face. Taking out the head's skin that looks as the template has it
