@@ -13,7 +13,8 @@ def frozen(a) -> np.ndarray:
     return a
 
 
-def channels_f32(image: np.ndarray, gain=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def channels_f32(image: np.ndarray, gain: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The three channels (B, G, R) of `image` (..., 3) as float32 arrays (...), each times its
     `gain` (3,) when given: the numbers of `image.astype(np.float32) * gain` in float32, in a
     tenth of the time (numpy broadcasts over a last axis of three slowly: 7 ms a 640x480

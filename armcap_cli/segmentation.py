@@ -358,12 +358,13 @@ _ARM_END_MARGIN = 0.1
 _ARM_END_SEEN = arm_end.BODY_VALUE + _ARM_END_MARGIN
 
 
-def reach_shoulders(head_mm: np.ndarray, state: SegmentState, *, recent: bool, last: bool,
-                    subject: Subject) -> np.ndarray:
+def _reach_shoulders(head_mm: np.ndarray, state: SegmentState, *, recent: bool, last: bool,
+                     subject: Subject) -> np.ndarray:
     """(3, 3) the shoulders a hand must be within an arm's reach of one of (`_choose_hand`):
-    that of this frame's head pair `head_mm`, of the last agreed head while it is `recent`,
-    and of the last frame's head (`SegmentState.head_mm`) while it is the `last`; NaN rows
-    where not.
+    that of `head_mm` (this frame's head pair, or the last head seen where it has none), of the
+    last agreed head where it is `recent` (`_AGREED_MAX_AGE`), and of the last frame's head
+    (`SegmentState.head_mm`) where it is `last` (at most `_LAST_HEAD_MAX_AGE` frames old); NaN
+    rows where not.
 
     The head pair's centres may be off where the hand meets the face (the view checks correct
     them later). The last frame's head is the one measured, checked and held: 46 frames after
@@ -896,20 +897,20 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     hand_win = tuple(search_window(t, frame, size, **kw) for t in state.hand)
 
     recent = state.agreed_frame >= 0 and frame - state.agreed_frame <= _AGREED_MAX_AGE
+    last = state.head_frame >= 0 and frame - state.head_frame <= _LAST_HEAD_MAX_AGE
     # The last agreed head is a prior once it has been agreed on for a while: a session that
     # starts with the hand at the face may agree on the hand for a few frames.
     settled = recent and min(len(h) for h in state.head_areas) >= _PRIOR_MIN_AGREED
     if settled:
         prior = state.agreed_head_mm
-    elif state.head_frame >= 0 and frame - state.head_frame <= _LAST_HEAD_MAX_AGE:
+    elif last:
         prior = state.head_mm
     else:
         prior = None
     hi, hj, head_mm = _choose_head(blobs, head_win, rig, fg, seg, subject, prior)
     head_idx = (hi, hj)
     ref_head = head_mm if np.all(np.isfinite(head_mm)) else state.head_mm
-    last = state.head_frame >= 0 and frame - state.head_frame <= _LAST_HEAD_MAX_AGE
-    shoulder = reach_shoulders(ref_head, state, recent=recent, last=last, subject=subject)
+    shoulder = _reach_shoulders(ref_head, state, recent=recent, last=last, subject=subject)
     # A head seen in one view only: the other view's blob over its projection is that view's
     # face, merged with the hand (so no face-shaped pair), and no hand by itself.
     not_hand = head_idx

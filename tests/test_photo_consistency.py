@@ -88,10 +88,12 @@ def test_a_flat_patch_is_not_used_and_a_patch_off_the_image_neither(rig) -> None
 
 def test_each_patch_is_the_square_of_the_image_about_its_rounded_pixel() -> None:
     grey = np.random.default_rng(2).integers(0, 256, (40, 60)).astype(np.float32)
-    uv = np.array([[[10.4, 7.6], [54.0, 34.0]], [[5.0, 5.0], [56.0, 20.0]]])   # (2, 2, 2)
+    uv = np.array([[[10.4, 7.6], [54.0, 34.0]], [[5.0, 5.0], [56.0, 20.0]],
+                   [[np.nan, 20.0], [30.0, np.inf]]])   # (3, 2, 2)
     patches, inside = photo_consistency._patches(grey, uv, 5)
-    assert patches.shape == (2, 2, 11, 11)
-    assert inside.tolist() == [[True, True], [True, False]]   # u = 56 reaches past column 59
+    assert patches.shape == (3, 2, 11, 11)
+    # u = 56 reaches past column 59; a point that does not project is outside too.
+    assert inside.tolist() == [[True, True], [True, False], [False, False]]
     np.testing.assert_array_equal(patches[0, 0], grey[3:14, 5:16])
     np.testing.assert_array_equal(patches[0, 1], grey[29:40, 49:60])
     np.testing.assert_array_equal(patches[1, 0], grey[0:11, 0:11])

@@ -62,7 +62,7 @@ def test_channel_by_channel_arithmetic_gives_the_whole_image_formulas_to_the_bit
     room = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
     gain = np.array([1.013, 0.987, 1.021])
     g32 = gain.astype(np.float32)
-    for img in (frame, frame[3:30:2, 5:50:3], frame[5, :20][None]):
+    for img in (frame, frame[3:30:2, 5:50:3], frame[5, :20][None], frame[5, :20]):
         f = img.astype(np.float32) * g32
         c = f[..., 0] + f[..., 1] + f[..., 2]
         inv = 1.0 / np.maximum(c, 1.0)
@@ -813,19 +813,19 @@ def test_a_hand_is_in_reach_of_the_last_frames_head_long_after_the_last_agreemen
     too_deep = head + [0.0, 0.0, 240.0]
     state = segmentation.SegmentState(head_mm=head, head_frame=90,
                                       agreed_heads=((45, head + [0.0, 0.0, 400.0]),))
-    rows = segmentation.reach_shoulders(too_deep, state, recent=False, last=True,
-                                        subject=subject)
+    rows = segmentation._reach_shoulders(too_deep, state, recent=False, last=True,
+                                         subject=subject)
     np.testing.assert_allclose(rows[0], shoulder + [0.0, 0.0, 240.0])
     assert np.all(np.isnan(rows[1]))                 # the agreed head, too old, is none
     np.testing.assert_allclose(rows[2], shoulder)
     assert segmentation._choose_hand(blobs, windows, (-1, -1), rig, rows, seg,
                                      subject) == (0, 0)
-    stale = segmentation.reach_shoulders(too_deep, state, recent=False, last=False,
-                                         subject=subject)
+    stale = segmentation._reach_shoulders(too_deep, state, recent=False, last=False,
+                                          subject=subject)
     assert segmentation._choose_hand(blobs, windows, (-1, -1), rig, stale, seg,
                                      subject) == (-1, -1)
     # While recent, the agreed head's row is its shoulder.
-    np.testing.assert_allclose(segmentation.reach_shoulders(
+    np.testing.assert_allclose(segmentation._reach_shoulders(
         too_deep, state, recent=True, last=False, subject=subject)[1],
         shoulder + [0.0, 0.0, 400.0])
 
