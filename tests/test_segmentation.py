@@ -776,17 +776,24 @@ def _learnt_face(rig, settings, head, rng):
     return faces, anchors, masks, tuple(templates)
 
 
+def _hand_at_the_edge_of_reach(settings, rig, head: np.ndarray):
+    """The shoulder of `head`, the skin blobs of a hand 20 mm inside its reach straight towards
+    the cameras, and search windows that are the whole image."""
+    seg, subject = settings.segment, settings.subject
+    shoulder = head + np.asarray(subject.shoulder_from_head_mm)
+    reach = subject.upper_arm_mm + subject.forearm_mm
+    hand = shoulder + [0.0, 0.0, -(reach + seg.reach_tolerance_mm - 20.0)]
+    blobs = _disc_blobs(rig, {"left": [hand], "right": [hand]})
+    return shoulder, blobs, ((None, np.inf), (None, np.inf))
+
+
 def test_a_hand_is_in_reach_of_the_last_agreed_heads_shoulder_too(settings, rig) -> None:
     # Where the hand meets the face, the head pair's centres may put the head 90 mm too deep
     # (the view checks correct it later); the shoulder from it puts a hand in front of the
     # body out of reach. Within reach of the last agreed head's shoulder, it is the hand.
     seg, subject = settings.segment, settings.subject
     head = np.array([0.0, -150.0, 2000.0])
-    shoulder = head + np.asarray(subject.shoulder_from_head_mm)
-    reach = subject.upper_arm_mm + subject.forearm_mm
-    hand = shoulder + [0.0, 0.0, -(reach + seg.reach_tolerance_mm - 20.0)]
-    blobs = _disc_blobs(rig, {"left": [hand], "right": [hand]})
-    windows = ((None, np.inf), (None, np.inf))
+    shoulder, blobs, windows = _hand_at_the_edge_of_reach(settings, rig, head)
     too_deep = shoulder + [0.0, 0.0, 90.0]
     assert segmentation._choose_hand(blobs, windows, (-1, -1), rig, too_deep, seg,
                                      subject) == (-1, -1)
@@ -805,11 +812,7 @@ def test_a_hand_is_in_reach_of_the_last_frames_head_long_after_the_last_agreemen
     # deep. The last frame's head, held on one view's ray, still says where the shoulder is.
     seg, subject = settings.segment, settings.subject
     head = np.array([0.0, -150.0, 1800.0])
-    shoulder = head + np.asarray(subject.shoulder_from_head_mm)
-    reach = subject.upper_arm_mm + subject.forearm_mm
-    hand = shoulder + [0.0, 0.0, -(reach + seg.reach_tolerance_mm - 20.0)]
-    blobs = _disc_blobs(rig, {"left": [hand], "right": [hand]})
-    windows = ((None, np.inf), (None, np.inf))
+    shoulder, blobs, windows = _hand_at_the_edge_of_reach(settings, rig, head)
     too_deep = head + [0.0, 0.0, 240.0]
     state = segmentation.SegmentState(head_mm=head, head_frame=90,
                                       agreed_heads=((45, head + [0.0, 0.0, 400.0]),))
