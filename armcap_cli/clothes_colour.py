@@ -35,7 +35,14 @@ _CLOTHES_OVER_FACE = 1.0
 # ... and at least this (a few pixels: one pixel of noise is no colour of the shirt).
 _MIN_CELL_SHARE = 5e-4
 _CLOTHES_MIN_SHARE = 0.05
-_FACE_MAX_LOSS = 0.1
+# The most of the face the clothes' cells may hold. The face is learnt from its blob's box, and a
+# skin-coloured check of the collar joined to the face in the first frame is a tenth of it (hard
+# 1652's right view at downsample 4: 0.105 of the face in the check's cells, the left view's
+# 0.095). Then the views never agree on the face, nothing is learnt again, and the checks stay
+# skin for good (the hand one blob with them, 37 mm median off, the head 22). Once the checks
+# are out the face's box is the face's, and the share falls to 0.02-0.05 in a few frames; a
+# shirt of the face's own colour would take most of it.
+_FACE_MAX_LOSS = 0.15
 
 
 @dataclass(frozen=True)

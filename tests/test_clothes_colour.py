@@ -56,6 +56,21 @@ def test_the_checks_colour_is_the_clothes_and_the_faces_is_skin() -> None:
     assert not cells[~cc._inside(BOX)].any()
 
 
+def test_a_check_of_the_collar_in_the_faces_box_does_not_hide_the_checks() -> None:
+    # The face is learnt from its blob's box; a skin-coloured check of the collar joined to the
+    # face in the first frame is an eighth of it (hard 1652's right view at downsample 4). The
+    # check's cells are still the clothes', and the face's own are not.
+    rng = np.random.default_rng(7)
+    face = _mix(_colours(rng, FACE, 0.004, 1750), _colours(rng, CHECK, 0.005, 250))
+    clothes = _mix(_colours(rng, BLUE, 0.01, 3000), _colours(rng, CHECK, 0.005, 2000))
+    colours = cc.learnt(None, face, clothes, 0.3)
+    cells = cc.clothes_cells(colours, BOX)
+    assert cells is not None
+    assert 0.1 < float(colours.face[cells].sum()) < cc._FACE_MAX_LOSS
+    assert _at(cells, CHECK)
+    assert not _at(cells, FACE)
+
+
 def test_clothes_not_of_skin_colour_change_nothing() -> None:
     rng = np.random.default_rng(4)
     face = _colours(rng, FACE, 0.004, 2000)
