@@ -544,6 +544,14 @@ def _usual_area(area_px: float, history: tuple[float, ...]) -> bool:
     return min(dev, last) <= np.log(_HAND_AREA_FACTOR)
 
 
+def _larger_than_usual(area_px: float, history: tuple[float, ...]) -> bool:
+    """Is `area_px` more than `_HAND_AREA_FACTOR` times the hand's usual area, both the median
+    of `history` and its last? False while `history` is too short to say (`off_usual`)."""
+    if off_usual(area_px, history) is None:
+        return False
+    return area_px > _HAND_AREA_FACTOR * max(float(np.median(history)), history[-1])
+
+
 def _whole_hand(blobs: SkinBlobs, index: int, history: tuple[float, ...],
                 foreground: np.ndarray, seg: SegmentSettings) -> bool:
     """Is blob `index` a whole hand: are its skin pixels of the usual area, or its outline
@@ -943,6 +951,14 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         di, dj = _choose_hand(tuple(_pixel_centred(b, win, ex, seg) for b, win, ex in
                                     zip(own_blobs, hand_win, not_hand, strict=True)),
                               hand_win, not_hand, rig, shoulder, seg, subject, ends_arm)
+    if min(di, dj) >= 0 and max(head_idx) < 0 and any(
+            _larger_than_usual(measure_part(b, k, min_relative_intensity=seg.skin.
+                                            min_relative_intensity, follow_thick=True).area_px, h)
+            for b, k, h in zip(own_blobs, (di, dj), state.hand_areas, strict=True)):
+        # No face in either view, and the hand more than twice its usual size in one: the face
+        # is one blob with it there, and the pair's point lies between them (hard 1694 frames
+        # 34-35 at 8: the left view's 3400 px, its usual 1450; 319-335 mm off, at the face).
+        di, dj = -1, -1
     hand_blobs, on_face = own_blobs, False
     if min(di, dj) < 0 and seg.hand_on_face and seg.body_template \
             and np.all(np.isfinite(head_mm)):

@@ -1007,6 +1007,19 @@ def test_a_hand_growing_as_it_turns_towards_the_camera_keeps_its_usual_area() ->
     assert not segmentation._usual_area(1700.0, history)      # with the face
 
 
+def test_a_hand_over_twice_its_usual_size_holds_more_than_the_hand() -> None:
+    # Hard 1694 frame 34: no face in either view, the left view's "hand" 3400 px against its
+    # usual 1450 (the face one blob with it). Twice the median and the last area, not either.
+    history = (1404.0, 1486.0, 1457.0, 1467.0, 1486.0)
+    assert segmentation._larger_than_usual(3400.0, history)
+    assert not segmentation._larger_than_usual(2900.0, history)
+    assert not segmentation._larger_than_usual(600.0, history)       # smaller is no "more"
+    growing = (448.0, 422.0, 440.0, 558.0, 810.0)                    # hard 1670's, turning
+    assert not segmentation._larger_than_usual(1500.0, growing)      # 3.4x the median
+    assert segmentation._larger_than_usual(1700.0, growing)
+    assert not segmentation._larger_than_usual(3400.0, history[:2])  # too little to tell
+
+
 def test_hair_left_over_above_the_face_is_no_hand(settings) -> None:
     # Brown hair of skin chromaticity, a quarter as bright as the face, is what is left above
     # the face's remembered skin once it is taken out (hard 1661); a hand is lit as skin.
