@@ -122,6 +122,41 @@ def grey_half(frame_bgr: np.ndarray) -> np.ndarray:
                       interpolation=cv2.INTER_AREA).astype(np.float32)
 
 
+def aligned_anchor(grey: np.ndarray, anchor_px: np.ndarray, template: BodyTemplate, *,
+                   max_shift_px: int, min_crops: int) -> np.ndarray:
+    """(2,) `anchor_px` moved by whole half-resolution pixels (up to `max_shift_px` of them each
+    way) to where the crop of `grey` (`grey_half` of the frame) best matches the template: the
+    least median absolute difference, at the template's light. The projected head point is a
+    pixel or two off the face when the head is held (a hand over the face), and the face's
+    eyes and hairline then differ from the template by their own edges; the median is the
+    body's, not the arm's. `anchor_px` as it is where it matches best already, and until the
+    template holds `min_crops` crops."""
+    anchor = np.asarray(anchor_px, np.float64)
+    if len(template.crops) < min_crops or template.box_px is None:
+        return anchor
+    known, _, _, ref = template.bounds or _template_bounds(template.crops)
+    s = max_shift_px
+    x0, y0, x1, y1 = template.box_px
+    # One crop `s` half-resolution pixels wider each way; each shift is a window of it.
+    wide = head_relative_crop(grey, anchor, (x0 - 2 * s, y0 - 2 * s, x1 + 2 * s, y1 + 2 * s))
+    h, w = ref.shape
+    wide = wide / _frame_gain(wide[s:s + h, s:s + w], known, ref)
+    best, best_cost = (0, 0), np.inf
+    for dy in range(-s, s + 1):
+        for dx in range(-s, s + 1):
+            crop = wide[s + dy:s + dy + h, s + dx:s + dx + w]
+            m = known & np.isfinite(crop)
+            if m.sum() < 50:
+                continue
+            cost = float(np.median(np.abs(crop[m] - ref[m])))
+            if cost < best_cost or (cost == best_cost and dx == dy == 0):
+                best, best_cost = (dx, dy), cost
+    if best == (0, 0):
+        return anchor
+    # On the half-resolution grid the crops are cut on, so that a crop there is this one.
+    return 2.0 * np.round(anchor / 2.0) + 2.0 * np.array(best, np.float64)
+
+
 def template_changes(crop: np.ndarray, anchor_px: np.ndarray, area: np.ndarray,
                      template: BodyTemplate, *, threshold: float, min_crops: int
                      ) -> np.ndarray | None:

@@ -26,6 +26,7 @@ from armcap_cli.arrays import frozen
 from armcap_cli.blob_prediction import Track2D, in_window, search_window
 from armcap_cli.body_template import (
     BodyTemplate,
+    aligned_anchor,
     body_changes,
     grey_half,
     head_relative_crop,
@@ -515,6 +516,10 @@ def prepare_backgrounds(backgrounds_bgr: tuple[np.ndarray, np.ndarray], seg: Seg
 _TEMPLATE_HISTORY = 15
 _TEMPLATE_STRIDE = 3
 _TEMPLATE_MIN_CROPS = 5
+# Where the face is split from a hand over it, the template is matched this many
+# half-resolution pixels each way about the projected head (`aligned_anchor`): hard 1676 frame
+# 42, the head held 2-4 px off the face, whose eyes and hairline then seeded the hand.
+_TEMPLATE_SHIFT_PX = 3
 # Weight of the newest face in the learnt skin box (the rest is the box learnt so far).
 _FACE_BOX_WEIGHT = 0.3
 # A learnt box goes back to the default after this many frames in a row without a head pair: a
@@ -617,8 +622,11 @@ def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.
         if faces[c] is not None:
             face &= face_shape_mask(faces[c], anchor, size, margin_px=_FACE_MARGIN_PX)
         if ready:
-            crop = head_relative_crop(grey_half(frames_bgr[c]), anchor, template.box_px)
-            change = template_changes(crop, anchor, face, template,
+            grey = grey_half(frames_bgr[c])
+            at = aligned_anchor(grey, anchor, template, max_shift_px=_TEMPLATE_SHIFT_PX,
+                                min_crops=_TEMPLATE_MIN_CROPS)
+            crop = head_relative_crop(grey, at, template.box_px)
+            change = template_changes(crop, at, face, template,
                                       threshold=seg.body_change_threshold,
                                       min_crops=_TEMPLATE_MIN_CROPS)
         else:

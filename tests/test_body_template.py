@@ -155,6 +155,33 @@ def test_the_template_moves_with_the_head(rng) -> None:
     assert stuck[moved].mean() > 0.05
 
 
+def test_the_anchor_is_aligned_to_where_the_body_is(rng) -> None:
+    # The body 4 px right and 6 px up of where the projected head point says (a head held while
+    # a hand is over the face): the aligned anchor finds it, even with a sleeve over a quarter
+    # of the torso, and the body then shows no change; at the unaligned anchor it does.
+    template = _learnt(rng)
+    grey = _scene(4, -6)
+    sleeve = _bar(slice(70, 110), slice(84, 244))
+    grey[sleeve] = 35.0
+    half = body_template.grey_half(_bgr(grey, rng))
+    at = body_template.aligned_anchor(half, ANCHOR_PX, template, max_shift_px=3, min_crops=5)
+    np.testing.assert_array_equal(at, ANCHOR_PX + np.array([4.0, -6.0]))
+    moved = _area(4, -6)
+    aligned = body_template.template_changes(
+        body_template.head_relative_crop(half, at, template.box_px), at, moved, template,
+        threshold=10.0, min_crops=5)
+    stuck = body_template.template_changes(
+        body_template.head_relative_crop(half, ANCHOR_PX, template.box_px), ANCHOR_PX, moved,
+        template, threshold=10.0, min_crops=5)
+    assert aligned[moved & ~sleeve].mean() < 0.02 < stuck[moved & ~sleeve].mean()
+    # Where it already is, it stays; before the template is in use, nothing moves.
+    here = body_template.grey_half(_bgr(_scene(), rng))
+    np.testing.assert_array_equal(body_template.aligned_anchor(
+        here, ANCHOR_PX, template, max_shift_px=3, min_crops=5), ANCHOR_PX)
+    np.testing.assert_array_equal(body_template.aligned_anchor(
+        half, ANCHOR_PX, body_template.BodyTemplate(), max_shift_px=3, min_crops=5), ANCHOR_PX)
+
+
 def test_the_lamps_flicker_is_not_change(rng) -> None:
     # The template learnt under a lamp whose brightness wanders by a few per cent a frame; then
     # a frame 8 % brighter, and one 8 % darker, each with a sleeve across the torso. Grey 160
