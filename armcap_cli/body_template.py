@@ -123,19 +123,21 @@ def grey_half(frame_bgr: np.ndarray) -> np.ndarray:
 
 
 def aligned_anchor(grey: np.ndarray, anchor_px: np.ndarray, template: BodyTemplate, *,
-                   max_shift_px: int, min_crops: int) -> np.ndarray:
-    """(2,) `anchor_px` moved by whole half-resolution pixels (up to `max_shift_px` of them each
-    way) to where the crop of `grey` (`grey_half` of the frame) best matches the template: the
-    least median absolute difference, at the template's light. The projected head point is a
-    pixel or two off the face when the head is held (a hand over the face), and the face's
-    eyes and hairline then differ from the template by their own edges; the median is the
-    body's, not the arm's. `anchor_px` as it is where it matches best already, and until the
-    template holds `min_crops` crops."""
+                   max_shift_half_px: int, min_crops: int) -> np.ndarray:
+    """(2,) full-resolution: where to place the template's crop (`head_relative_crop`) so that
+    it best matches the template, up to `max_shift_half_px` half-resolution pixels each way
+    about `anchor_px`: the least median absolute difference, at the template's light. The
+    projected head point is a few pixels off the face when the head is held (a hand over the
+    face), and the face's eyes and hairline then differ from the template by their own edges;
+    the median is the body's, not the arm's. A moved anchor lies on the half-resolution grid
+    the crops are cut on (so up to a pixel more than whole steps from `anchor_px`); `anchor_px`
+    comes back unchanged where it matches best already, and until the template holds
+    `min_crops` crops. `grey` is `grey_half` of the frame."""
     anchor = np.asarray(anchor_px, np.float64)
     if len(template.crops) < min_crops or template.box_px is None:
         return anchor
     known, _, _, ref = template.bounds or _template_bounds(template.crops)
-    s = max_shift_px
+    s = max_shift_half_px
     x0, y0, x1, y1 = template.box_px
     # One crop `s` half-resolution pixels wider each way; each shift is a window of it.
     wide = head_relative_crop(grey, anchor, (x0 - 2 * s, y0 - 2 * s, x1 + 2 * s, y1 + 2 * s))

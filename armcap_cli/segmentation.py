@@ -518,8 +518,10 @@ _TEMPLATE_STRIDE = 3
 _TEMPLATE_MIN_CROPS = 5
 # Where the face is split from a hand over it, the template is matched this many
 # half-resolution pixels each way about the projected head (`aligned_anchor`): hard 1676 frame
-# 42, the head held 2-4 px off the face, whose eyes and hairline then seeded the hand.
-_TEMPLATE_SHIFT_PX = 3
+# 42, the head held 2-4 full-resolution px off the face, whose eyes and hairline then seeded the
+# hand. Only the template moves: the face's outline is grown by `_FACE_MARGIN_PX` for that, and
+# its remembered skin shrunk before it seeds the face.
+_TEMPLATE_SHIFT_HALF_PX = 3
 # Weight of the newest face in the learnt skin box (the rest is the box learnt so far).
 _FACE_BOX_WEIGHT = 0.3
 # A learnt box goes back to the default after this many frames in a row without a head pair: a
@@ -623,7 +625,7 @@ def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.
             face &= face_shape_mask(faces[c], anchor, size, margin_px=_FACE_MARGIN_PX)
         if ready:
             grey = grey_half(frames_bgr[c])
-            at = aligned_anchor(grey, anchor, template, max_shift_px=_TEMPLATE_SHIFT_PX,
+            at = aligned_anchor(grey, anchor, template, max_shift_half_px=_TEMPLATE_SHIFT_HALF_PX,
                                 min_crops=_TEMPLATE_MIN_CROPS)
             crop = head_relative_crop(grey, at, template.box_px)
             change = template_changes(crop, at, face, template,
@@ -966,6 +968,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         # No face in either view, and the hand more than twice its usual size in one: the face
         # is one blob with it there, and the pair's point lies between them (hard 1694 frames
         # 34-35 at 8: the left view's 3400 px, its usual 1450; 319-335 mm off, at the face).
+        # A hand truly grown that much (out from behind the body) is lost only while no face is
+        # found, where no pose is made anyway; the usual area is its own frames' again after.
         di, dj = -1, -1
     hand_blobs, on_face = own_blobs, False
     if min(di, dj) < 0 and seg.hand_on_face and seg.body_template \

@@ -164,7 +164,7 @@ def test_the_anchor_is_aligned_to_where_the_body_is(rng) -> None:
     sleeve = _bar(slice(70, 110), slice(84, 244))
     grey[sleeve] = 35.0
     half = body_template.grey_half(_bgr(grey, rng))
-    at = body_template.aligned_anchor(half, ANCHOR_PX, template, max_shift_px=3, min_crops=5)
+    at = body_template.aligned_anchor(half, ANCHOR_PX, template, max_shift_half_px=3, min_crops=5)
     np.testing.assert_array_equal(at, ANCHOR_PX + np.array([4.0, -6.0]))
     moved = _area(4, -6)
     aligned = body_template.template_changes(
@@ -174,12 +174,18 @@ def test_the_anchor_is_aligned_to_where_the_body_is(rng) -> None:
         body_template.head_relative_crop(half, ANCHOR_PX, template.box_px), ANCHOR_PX, moved,
         template, threshold=10.0, min_crops=5)
     assert aligned[moved & ~sleeve].mean() < 0.02 < stuck[moved & ~sleeve].mean()
+    # From an odd anchor (half a half-resolution pixel off the grid the crops are cut on) it
+    # lands where the crop is the body's own.
+    odd = body_template.aligned_anchor(half, ANCHOR_PX + 1.0, template, max_shift_half_px=3,
+                                       min_crops=5)
+    np.testing.assert_array_equal(body_template.head_relative_crop(half, odd, template.box_px),
+                                  body_template.head_relative_crop(half, at, template.box_px))
     # Where it already is, it stays; before the template is in use, nothing moves.
     here = body_template.grey_half(_bgr(_scene(), rng))
     np.testing.assert_array_equal(body_template.aligned_anchor(
-        here, ANCHOR_PX, template, max_shift_px=3, min_crops=5), ANCHOR_PX)
+        here, ANCHOR_PX, template, max_shift_half_px=3, min_crops=5), ANCHOR_PX)
     np.testing.assert_array_equal(body_template.aligned_anchor(
-        half, ANCHOR_PX, body_template.BodyTemplate(), max_shift_px=3, min_crops=5), ANCHOR_PX)
+        half, ANCHOR_PX, body_template.BodyTemplate(), max_shift_half_px=3, min_crops=5), ANCHOR_PX)
 
 
 def test_the_lamps_flicker_is_not_change(rng) -> None:

@@ -58,7 +58,8 @@ def test_the_checks_colour_is_the_clothes_and_the_faces_is_skin() -> None:
 
 def test_a_check_of_the_collar_in_the_faces_box_does_not_hide_the_checks() -> None:
     # The face is learnt from its blob's box; a skin-coloured check of the collar joined to the
-    # face in the first frame is an eighth of it (hard 1652's right view at downsample 4). The
+    # face in the first frame is an eighth of it here (hard 1652's right view at downsample 4:
+    # 0.105 of the face in the check's cells). The
     # check's cells are still the clothes', and the face's own are not.
     rng = np.random.default_rng(7)
     face = _mix(_colours(rng, FACE, 0.004, 1750), _colours(rng, CHECK, 0.005, 250))
