@@ -645,6 +645,46 @@ def _segment_first_frame(frames, rig, settings) -> segmentation.FrameSegmentatio
     return res
 
 
+def test_with_no_face_in_either_view_a_hand_twice_its_usual_size_is_none(settings, rig
+                                                                          ) -> None:
+    # Hard 1694 frames 34-35: no face found in either view, the "hand" in one view the face and
+    # the hand in one blob, over twice the hand's usual area, and the pair's point between
+    # them. A hand of its usual area is still the hand; so is the big one while a face is seen.
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [250.0, 150.0, -100.0]
+    bg = _image(480, 640)
+    backgrounds = segmentation.prepare_backgrounds((bg, bg), settings.segment)
+
+    def paint_with(face: bool):
+        def paint(img, camera):
+            if face:
+                _paint_face(img, camera, head)
+            u, v = camera.project(hand[None])[0]
+            mask = np.zeros((480, 640), np.uint8)
+            cv2.circle(mask, (int(u), int(v)), 16, 1, -1)
+            img[mask > 0] = SKIN_BGR
+            return int(mask.sum())
+        return paint
+
+    def hand_found(face: bool, usual_px: float) -> bool:
+        frames, areas = _painted_rooms(rig, head, settings, paint_with(face))
+        # The head was found in the last frame; the hand's last five areas were `usual_px`.
+        state = replace(segmentation.SegmentState(), head_mm=head, head_frame=2,
+                        hand_areas=((usual_px,) * 5, (usual_px,) * 5))
+        res, _ = segmentation.segment_frame(3, tuple(frames), backgrounds, rig, state,
+                                            settings=settings.segment,
+                                            subject=settings.subject, limits=None)
+        assert (min(v.head_blob for v in res.views) >= 0) == face
+        return all(v.hand_blob >= 0 for v in res.views)
+
+    area = np.pi * 16 ** 2   # about 800 px in each view
+    assert hand_found(False, area)
+    assert not hand_found(False, area / 2.5)
+    assert hand_found(True, area / 2.5)
+
+
 def test_the_face_is_followed_beyond_its_cells_and_the_hand_not_into_a_strip(settings, rig
                                                                               ) -> None:
     # A face and a hand, each with a 6 px strip of its skin 22 px long below it: too thin for
