@@ -961,9 +961,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         di, dj = _choose_hand(tuple(_pixel_centred(b, win, ex, seg) for b, win, ex in
                                     zip(own_blobs, hand_win, not_hand, strict=True)),
                               hand_win, not_hand, rig, shoulder, seg, subject, ends_arm)
+    rel = seg.skin.min_relative_intensity
     if min(di, dj) >= 0 and max(head_idx) < 0 and any(
-            _larger_than_usual(measure_part(b, k, min_relative_intensity=seg.skin.
-                                            min_relative_intensity, follow_thick=True).area_px, h)
+            _larger_than_usual(measure_part(b, k, min_relative_intensity=rel,
+                                            follow_thick=True).area_px, h)
             for b, k, h in zip(own_blobs, (di, dj), state.hand_areas, strict=True)):
         # No face in either view, and the hand more than twice its usual size in one: the face
         # is one blob with it there, and the pair's point lies between them (hard 1694 frames
@@ -994,7 +995,6 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     hand_idx = (di, dj)
 
     views, head_px, hand_px = [], [], []
-    rel = seg.skin.min_relative_intensity
     # Each chosen blob's pixels, gathered once: (head, hand) per view, None where not chosen.
     parts = [tuple(measure_part(b[c], idx[c], min_relative_intensity=rel, follow=is_head,
                                 follow_thick=not is_head)
