@@ -181,7 +181,7 @@ class TrackSettings:
     photo_patch_px: int = _spec("a whole number in [1, 15]", 1, 15)
     photo_min_contrast: float = _spec("a grey-level spread >= 0", 0.0, None)
     photo_behind_mm: float = _spec("a length in mm >= 0", 0.0, None)
-    estimate: Literal["best", "mean"] = _spec("an estimate: best or mean")
+    estimate: Literal["auto", "best", "mean"] = _spec("an estimate: auto, best or mean")
     mean_temperature: float = _positive("similarity")
 
 

@@ -7,13 +7,14 @@ transitions within the velocity limit and, along each surviving path, the accele
 arm hanging in depth where two elbows project alike, is then decided by the frames around it.
 Frames without candidates, or further apart than the history timeout, start a new chain.
 
-With `track.estimate: mean` each frame's elbow is instead the one the paths expect: the
-forward-backward algorithm over the same states and speed-limited transitions, every path
-weighed by exp((its similarities - its continuity penalties) / `track.mean_temperature`), gives
-each frame's posterior over its alphas; the elbow is the circle's point nearest the posterior
-mean of the elbow positions. Where the silhouettes cannot tell the elbow's depth (an arm in the
-image plane matches alike over tens of degrees of alpha), the best path's alpha lies anywhere
-on that flat top and the mean near its middle: the estimate of least expected 3-D error.
+With `track.estimate: mean` (or `auto`, the default, with one camera) each frame's elbow is
+instead the one the paths expect: the forward-backward algorithm over the same states and
+speed-limited transitions, every path weighed by exp((its similarities - its continuity
+penalties) / `track.mean_temperature`), gives each frame's posterior over its alphas; the
+elbow is the circle's point nearest the posterior mean of the elbow positions. Where the
+silhouettes cannot tell the elbow's depth (an arm in the image plane matches alike over tens of
+degrees of alpha), the best path's alpha lies anywhere on that flat top and the mean near its
+middle: the estimate of least expected 3-D error.
 """
 
 from __future__ import annotations
@@ -49,6 +50,15 @@ class _Stack:
     @property
     def n_alpha(self) -> int:
         return len(self.layers[0].alphas)
+
+
+def uses_mean(settings: TrackSettings) -> bool:
+    """Is each frame's elbow the posterior mean (`track.estimate` mean, or auto with one camera)?
+    One silhouette leaves an elbow's depth unseen more often than two with the stereo cue: with
+    the left camera alone the mean lowers the elbow's 90th percentile on most sessions, with
+    both it is about even (README, "Choosing the alpha")."""
+    return settings.estimate == "mean" or (settings.estimate == "auto"
+                                           and settings.cameras != "both")
 
 
 def _position(items: list, item) -> int:
@@ -217,7 +227,7 @@ def smooth(frames: list[Candidates] | list[list[Candidates]], settings: TrackSet
         end = start + len(values)
         i = int(np.argmax(values[-1]))
         weights: dict[int, np.ndarray] = {}
-        if settings.estimate == "mean":
+        if uses_mean(settings):
             cuts = [start, *sorted(b for b in breaks if start < b < end), end]
             for a, b in zip(cuts[:-1], cuts[1:], strict=True):
                 weights.update(zip(range(a, b), posteriors(stacks[a:b], time_s[a:b], settings),

@@ -112,5 +112,5 @@ track:
   photo_patch_px: 5              # half-size of the square patches correlated, px (5: 11 x 11)
   photo_min_contrast: 3.0        # grey-level standard deviation below which a patch is too flat to correlate
   photo_behind_mm: 100           # each point's correlation less that this far behind it along the line of sight (a shirt's broad stripes correlate near any depth; 0 = off)
-  estimate: best                 # sequence peak: best (the best legal path's own alpha) | mean (the elbow the path posterior expects: forward-backward over the same transitions)
+  estimate: auto                 # sequence peak: best (the best legal path's own alpha) | mean (the elbow the path posterior expects: forward-backward over the same transitions) | auto (mean with one camera, best with both: measured, see README)
   mean_temperature: 0.02         # estimate mean: similarity differences are weighed as exp(difference / this)

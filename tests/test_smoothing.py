@@ -111,6 +111,21 @@ def test_the_mean_estimate_takes_the_middle_of_a_flat_top_the_best_path_takes_it
         assert c.status == tracking.OK
 
 
+def test_the_auto_estimate_is_the_mean_with_one_camera_and_the_best_path_with_both() -> None:
+    # The default (`auto`): one silhouette leaves an elbow's depth unseen more often.
+    cands = [_cand(k, _plateau(-30.0, 30.0, tilt=0.005)) for k in range(10)]
+    assert TRACK.estimate == "auto" and TRACK.cameras == "both"
+    picks = {}
+    for estimate, cameras in (("best", "both"), ("mean", "both"), ("auto", "both"),
+                              ("auto", "left"), ("auto", "right"), ("best", "left")):
+        chosen, _ = smoothing.smooth(cands, dataclasses.replace(TRACK, estimate=estimate,
+                                                                 cameras=cameras))
+        picks[estimate, cameras] = [(c.index, round(c.offset, 9)) for c in chosen]
+    assert picks["best", "both"] != picks["mean", "both"]
+    assert picks["auto", "both"] == picks["best", "both"] == picks["best", "left"]
+    assert picks["auto", "left"] == picks["auto", "right"] == picks["mean", "both"]
+
+
 def test_the_posteriors_sum_to_one_and_give_nothing_beyond_the_speed_limit() -> None:
     # Frames 0-3 allow only alphas near 0, frame 4 only near 60: a path can turn 400 deg/s
     # (13.3 deg at 30 fps, + 6 deg of tolerance) per frame, so frame 3's far side (beyond
