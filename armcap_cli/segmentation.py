@@ -74,8 +74,10 @@ from armcap_cli.skin_blobs import (
     hand_outline,
     hand_outline_centre,
     measure_part,
+    pieces,
     shape_fits,
     split_thin_tails,
+    thickest_piece,
 )
 from armcap_cli.skin_colour import (
     balance_gains,
@@ -573,6 +575,50 @@ def _whole_hand(blobs: SkinBlobs, index: int, history: tuple[float, ...],
     return fit is not None and _usual_area(fit[1], history)
 
 
+# A hand pair whose centres disagree by more than this (the reprojection error of their linear
+# triangulation, px; a whole hand's pair is off by 0.1-0.3) is tried piece by piece, and a pair
+# with a piece is taken only where it agrees as a whole hand's does, within `_PIECE_AGREES_PX`.
+# Agreeing says nothing of a piece's shift along the epipolar line, which is depth: a hand split
+# off the face is left whole (hard 1682 frame 119, the left view's hand before the face: its
+# thickest piece 9 px along the line from the hand's centre, the pair agreeing within 1.4 px at
+# 8 and 0.7 at 4, 74 and 28 mm off where the whole was 32 and 4).
+_PIECES_REPROJ_PX = 2.0
+_PIECE_AGREES_PX = 1.0
+
+
+def _whole_or_pieces(part: BlobPart) -> tuple[BlobPart, ...]:
+    """The part, then its largest piece and its thickest (`pieces`, `thickest_piece`) where they
+    are less than it and hold most of it."""
+    out = [part]
+    for piece in (pieces(part)[0], thickest_piece(part)):
+        if 2 * piece.area_px > part.area_px and all(piece.area_px != p.area_px for p in out):
+            out.append(piece)
+    return tuple(out)
+
+
+def _pair_reproj_px(pairs: list[tuple[BlobPart, BlobPart]], rig: StereoRig) -> np.ndarray:
+    """(P,) the reprojection error (px) of each pair of centres, triangulated linearly."""
+    return triangulation.triangulate(np.array([p.uv_px for p, _ in pairs]),
+                                     np.array([q.uv_px for _, q in pairs]), rig,
+                                     refine=False).reproj_px
+
+
+def _agreeing_pieces(hands: tuple[BlobPart, BlobPart], rig: StereoRig
+                     ) -> tuple[BlobPart, BlobPart]:
+    """The hand's pixels in each view: the whole part, or a piece of it (`_whole_or_pieces`)
+    where the whole pair's centres disagree (`_PIECES_REPROJ_PX`) and a pair with the piece
+    agrees (`_PIECE_AGREES_PX`); of several that do, the one that agrees best. What the coarse
+    grid joined to the hand (the other hand, 2 px from it at full resolution, or touching it)
+    moves the centre of mass off the epipolar line: easy 1698 at 8, frames 90-104, 4.2-4.8 px
+    and 25-30 mm, marked and unused downstream."""
+    if not _pair_reproj_px([hands], rig)[0] > _PIECES_REPROJ_PX:
+        return hands
+    options = [(p, q) for p in _whole_or_pieces(hands[0]) for q in _whole_or_pieces(hands[1])]
+    err = _pair_reproj_px(options, rig)
+    best = int(np.argmin(np.where(np.isfinite(err), err, np.inf)))
+    return options[best] if err[best] <= _PIECE_AGREES_PX else hands
+
+
 def _lit_as_face(blobs: SkinBlobs, index: int, faces: SkinBlobs, face_index: int,
                  seg: SegmentSettings) -> bool:
     """Is blob `index` as bright as skin: its median R+G+B at least `min_relative_intensity`
@@ -1001,6 +1047,12 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                    if idx[c] >= 0 else None
                    for b, idx, is_head in ((blobs, head_idx, True), (hand_blobs, hand_idx, False)))
              for c in range(2)]
+    if min(hand_idx) >= 0 and not on_face:
+        # A hand blob that holds something else too (the other hand) in one view: the piece
+        # of it that agrees with the other view (not for a hand split off the face: its pieces
+        # are the split's, see `_PIECES_REPROJ_PX`).
+        hands = _agreeing_pieces((parts[0][1], parts[1][1]), rig)
+        parts = [(parts[c][0], hands[c]) for c in range(2)]
     for c in range(2):
         head_part, hand_part = parts[c]
         h_uv, h_area = (head_part.uv_px, head_part.area_px) if head_part else \

@@ -298,8 +298,7 @@ def measure_part(blobs: SkinBlobs, index: int, *, min_relative_intensity: float 
         x0, y0, x1, y1 = blobs.bboxes_px[index]
         return BlobPart(xs, ys, blobs.centroids_px[index].copy(), float(blobs.areas_px[index]),
                         np.array([x0, y0, x1 - 1, y1 - 1], np.float64))
-    return BlobPart(xs, ys, np.array([xs.mean(), ys.mean()]), float(ys.size),
-                    np.array([xs.min(), ys.min(), xs.max(), ys.max()], np.float64))
+    return pixels_part(xs, ys)
 
 
 def centre_below_hair(part: BlobPart, intensity: np.ndarray, *, darker_than: float,
@@ -333,6 +332,68 @@ def centre_below_hair(part: BlobPart, intensity: np.ndarray, *, darker_than: flo
         return part.uv_px
     keep = rows > end
     return np.array([part.xs[keep].mean(), part.ys[keep].mean()])
+
+
+def pixels_part(xs: np.ndarray, ys: np.ndarray) -> BlobPart:
+    """The `BlobPart` of a non-empty set of full-resolution pixels."""
+    return BlobPart(xs, ys, np.array([xs.mean(), ys.mean()]), float(xs.size),
+                    np.array([xs.min(), ys.min(), xs.max(), ys.max()], np.float64))
+
+
+def _part_mask(part: BlobPart, pad: int = 0) -> tuple[np.ndarray, int, int]:
+    """(mask, x0, y0): the part's pixels as a uint8 mask over their box, `pad` px around it."""
+    x0, y0 = int(part.xs.min()) - pad, int(part.ys.min()) - pad
+    mask = np.zeros((int(part.ys.max()) - y0 + 1 + pad, int(part.xs.max()) - x0 + 1 + pad),
+                    np.uint8)
+    mask[part.ys - y0, part.xs - x0] = 1
+    return mask, x0, y0
+
+
+def pieces(part: BlobPart) -> list[BlobPart]:
+    """The 8-connected pieces of a part's pixels, the largest first; `[part]` itself when it is
+    one piece (or has no pixels). The coarse grid joins what lies a cell apart: at downsample 4
+    and 8, a hand that touches the subject's other hand is one blob with it, 2 px apart at full
+    resolution (easy 1698's right view, frames 90-95)."""
+    if part.xs.size == 0:
+        return [part]
+    mask, x0, y0 = _part_mask(part)
+    n, labels = cv2.connectedComponents(mask, connectivity=8)
+    if n <= 2:
+        return [part]
+    ids = labels[part.ys - y0, part.xs - x0]
+    counts = np.bincount(ids, minlength=n)
+    order = np.argsort(-counts[1:], kind="stable") + 1
+    return [pixels_part(part.xs[ids == j], part.ys[ids == j]) for j in order]
+
+
+# How far (px) beyond the disc's reach `thickest_piece` still takes a part's pixels: the tips of
+# an ellipse more curved than the disc.
+_NECK_SLACK_PX = 2.0
+
+
+def thickest_piece(part: BlobPart) -> BlobPart:
+    """The part cut at its necks: the largest piece of what a disc of half its largest
+    inscribed radius fits in (an opening, as `_as_thick_as`), with the pixels within
+    `_NECK_SLACK_PX` of it; `part` itself when nothing is cut off. Two hands that touch are
+    one piece joined by a neck a fifth as thick as the hand (easy 1698's right view, frames
+    96-102: 8 px of a 44 px hand); the other hand may be thinner than the disc and vanish."""
+    if part.xs.size == 0:
+        return part
+    mask, x0, y0 = _part_mask(part, pad=1)
+    radius = float(cv2.distanceTransform(mask, cv2.DIST_L2, 3).max())
+    k = 2 * int(round(0.5 * radius)) + 1
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    # The discs' centres, one piece per part the disc fits through; each piece's discs are
+    # what of the part it covers.
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(cv2.erode(mask, disc),
+                                                           connectivity=8)
+    if n <= 1:
+        return part
+    centres = (labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
+    core = cv2.dilate(centres, disc) & mask
+    near = cv2.distanceTransform(1 - core, cv2.DIST_L2, 3) <= _NECK_SLACK_PX
+    keep = near[part.ys - y0, part.xs - x0]
+    return part if keep.all() else pixels_part(part.xs[keep], part.ys[keep])
 
 
 def refine_centroid(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0

@@ -685,6 +685,114 @@ def test_with_no_face_in_either_view_a_hand_twice_its_usual_size_is_none(setting
     assert hand_found(True, area / 2.5)
 
 
+def test_a_part_in_detached_pieces_is_split_largest_first() -> None:
+    # Two discs 2 px apart (one 8-connected gap), as the subject's two hands can be: two
+    # pieces, the larger first, that together are the part; one disc is the part itself.
+    h, w = 80, 120
+    big, small = _ellipse(h, w, (40, 30), (14, 14)), _ellipse(h, w, (40, 58), (10, 10))
+    assert not (big & small).any() and not (np.roll(big, 1, axis=0) & small).any()
+    part = _part_of(big | small)
+    split = skin_blobs.pieces(part)
+    assert [p.area_px for p in split] == [big.sum(), small.sum()]
+    assert split[0].uv_px == pytest.approx(_part_of(big).uv_px)
+    assert split[1].extent_px.tolist() == _part_of(small).extent_px.tolist()
+    whole = _part_of(big)
+    assert skin_blobs.pieces(whole) == [whole]
+    assert skin_blobs.thickest_piece(whole) is whole
+
+
+def test_a_part_cut_at_its_neck_keeps_its_thickest_piece() -> None:
+    # Two discs joined by a bar 6 px thick (two hands that touch): one 8-connected piece. Cut
+    # where a disc of half the big one's inscribed radius does not fit, the big disc remains,
+    # with no more of the bar than lies within that radius of it and none of the small disc.
+    h, w = 100, 120
+    big, small = _ellipse(h, w, (40, 30), (20, 20)), _ellipse(h, w, (40, 78), (12, 12))
+    bar = np.zeros((h, w), bool)
+    bar[45:70, 37:43] = True
+    part = _part_of(big | small | bar)
+    assert len(skin_blobs.pieces(part)) == 1
+    cut = skin_blobs.thickest_piece(part)
+    mask = np.zeros((h, w), bool)
+    mask[cut.ys, cut.xs] = True
+    assert (mask & big).sum() == big.sum() and not (mask & small).any()
+    assert (mask & bar & ~big).sum() <= 6 * 11
+    assert cut.uv_px == pytest.approx(_part_of(big).uv_px, abs=1.0)
+    # An ellipse as long as the two, with no neck, is not cut.
+    long = _part_of(_ellipse(h, w, (40, 50), (20, 40)))
+    assert skin_blobs.thickest_piece(long) is long
+
+
+def _disc_part(camera, X: np.ndarray, radius_px: int, shift_px=(0, 0)) -> np.ndarray:
+    """(480, 640) bool: a disc where `camera` sees X, moved by `shift_px`."""
+    import cv2
+
+    u, v = camera.project(np.asarray(X, float)[None])[0] + shift_px
+    img = np.zeros((480, 640), np.uint8)
+    cv2.circle(img, (int(round(u)), int(round(v))), radius_px, 1, -1)
+    return img.astype(bool)
+
+
+def test_a_hand_joined_by_a_detached_piece_in_one_view_keeps_the_piece_that_agrees(rig
+                                                                                   ) -> None:
+    # Easy 1698 at 8, frames 90-104: the right view's hand 2 px from the subject's other hand,
+    # one coarse blob; the centre of mass of both lies 8 px below the hand's, off the epipolar
+    # line (4.4-4.8 px of reprojection error). Its largest piece agrees with the left view.
+    hand = np.array([150.0, 100.0, 1300.0])
+    left, right = rig.camera("left"), rig.camera("right")
+    hand_l, hand_r = _disc_part(left, hand, 24), _disc_part(right, hand, 24)
+    other = _disc_part(right, hand, 12, (0, 38))
+    assert not (hand_r & other).any()
+    whole = (_part_of(hand_l), _part_of(hand_r | other))
+    chosen = segmentation._agreeing_pieces(whole, rig)
+    assert chosen[0] is whole[0]
+    assert chosen[1].area_px == hand_r.sum()
+    assert chosen[1].uv_px == pytest.approx(right.project(hand[None])[0], abs=0.5)
+    # Where the whole pair agrees (the other piece level with the hand, along the epipolar
+    # line, moves the centre less than the limit), or the detached pieces are of the hand
+    # itself in both views alike, the whole stays.
+    beside = _disc_part(right, hand, 3, (0, 30))
+    near = (_part_of(hand_l), _part_of(hand_r | beside))
+    assert segmentation._agreeing_pieces(near, rig) == near
+    both = (_part_of(hand_l | _disc_part(left, hand, 12, (0, 38))), whole[1])
+    assert segmentation._agreeing_pieces(both, rig) == both
+    # Touching the hand, joined by a neck a fifth as thick as it: the same.
+    neck = _disc_part(right, hand, 3, (0, 26)) | _disc_part(right, hand, 3, (0, 29))
+    touching = (_part_of(hand_l), _part_of(hand_r | neck | other))
+    chosen = segmentation._agreeing_pieces(touching, rig)
+    assert chosen[1].area_px < hand_r.sum() + neck.sum()
+    assert chosen[1].uv_px == pytest.approx(right.project(hand[None])[0], abs=0.5)
+    # A largest piece that holds less than half of the part is no hand.
+    torn = (_part_of(hand_l), _part_of(_disc_part(right, hand, 12) | _disc_part(right, hand, 12,
+                                                                                (0, 30))))
+    assert segmentation._agreeing_pieces(torn, rig) == torn
+
+
+def test_a_second_hand_beside_the_hand_in_one_view_does_not_move_it(settings, rig) -> None:
+    # The same at segment_frame's level, at downsample 8: in the right view a smaller skin disc
+    # (the other hand) lies 2 px below the hand, and the grid's cells join them into one blob.
+    # The hand's centre there is its own disc's, and the pair triangulates to the hand.
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [250.0, 250.0, -500.0]
+    seg = replace(settings.segment, downsample=8)
+
+    def paint(img, camera):
+        _paint_face(img, camera, head)
+        u, v = (int(round(t)) for t in camera.project(hand[None])[0])
+        cv2.circle(img, (u, v), 16, SKIN_BGR, -1)
+        if camera.K[0, 0] == rig.K_right[0, 0]:
+            cv2.circle(img, (u - 4, v + 16 + 3 + 9), 9, SKIN_BGR, -1)
+        return camera.project(hand[None])[0]
+
+    frames, seen = _painted_rooms(rig, head, settings, paint)
+    res = _segment_first_frame(frames, rig, replace(settings, segment=seg))
+    assert min(v.hand_blob for v in res.views) >= 0
+    assert res.views[1].hand_area_px < 1.1 * np.pi * 16 ** 2
+    assert res.views[1].hand_px == pytest.approx(seen[1], abs=0.6)
+    assert np.linalg.norm(res.hand_mm - hand) < 8.0
+
+
 def test_the_face_is_followed_beyond_its_cells_and_the_hand_not_into_a_strip(settings, rig
                                                                               ) -> None:
     # A face and a hand, each with a 6 px strip of its skin 22 px long below it: too thin for
