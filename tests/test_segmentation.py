@@ -523,6 +523,31 @@ def test_a_hand_on_one_face_before_the_views_ever_agree_is_split_off_by_its_shap
         assert np.linalg.norm(res.hand_mm - hand(k)) < 25.0, (k, res.hand_mm - hand(k))
 
 
+def test_the_pieces_of_a_hand_are_tried_only_where_it_is_a_blob_of_its_own(settings, rig,
+                                                                           monkeypatch) -> None:
+    # A hand split off the face is left whole: the split's pieces can agree with the other view
+    # and lie along the epipolar line (hard 1682 frame 119, 28-74 mm off). Frames 0-3 of the
+    # scene above have the hand apart from both faces, frames 8-15 split off the right one.
+    frame, tried = [-1], []
+    real_frame, real_pieces = segmentation.segment_frame, segmentation._agreeing_pieces
+
+    def counted(k, *args, **kwargs):
+        frame[0] = k
+        return real_frame(k, *args, **kwargs)
+
+    def spied(hands, rig_):
+        tried.append(frame[0])
+        return real_pieces(hands, rig_)
+
+    monkeypatch.setattr(segmentation, "segment_frame", counted)
+    monkeypatch.setattr(segmentation, "_agreeing_pieces", spied)
+    results, _, _, _ = _hand_onto_one_face(rig, settings, 16)
+    assert all(min(v.hand_blob for v in results[k].views) >= 0 for k in range(4))
+    assert set(range(4)) <= set(tried)
+    assert all(results[k].views[1].hand_blob >= 0 for k in range(8, 16))
+    assert not set(tried) & set(range(8, 16))
+
+
 def test_whole_faces_off_the_usual_areas_of_a_merged_face_are_not_held(settings, rig) -> None:
     # Hard 1618: the hand lies on the face in both views in the first agreed frames, so the
     # usual areas and the agreed head are the merged blob's; then the hand leaves. Both whole
