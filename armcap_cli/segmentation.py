@@ -610,7 +610,8 @@ def _agreeing_pieces(hands: tuple[BlobPart, BlobPart], rig: StereoRig
     agrees (`_PIECE_AGREES_PX`); of several that do, the one that agrees best. What the coarse
     grid joined to the hand (the other hand, 2 px from it at full resolution, or touching it)
     moves the centre of mass off the epipolar line: easy 1698 at 8, frames 90-104, 4.2-4.8 px
-    and 25-30 mm, marked and unused downstream."""
+    and 25-30 mm, which the triangulate stage marked `high_reproj` and the tracker left out.
+    Blind where that piece lies along the epipolar line: the whole pair then agrees."""
     if not _pair_reproj_px([hands], rig)[0] > _PIECES_REPROJ_PX:
         return hands
     options = [(p, q) for p in _whole_or_pieces(hands[0]) for q in _whole_or_pieces(hands[1])]

@@ -376,7 +376,10 @@ def thickest_piece(part: BlobPart) -> BlobPart:
     inscribed radius fits in (an opening, as `_as_thick_as`), with the pixels within
     `_NECK_SLACK_PX` of it; `part` itself when nothing is cut off. Two hands that touch are
     one piece joined by a neck a fifth as thick as the hand (easy 1698's right view, frames
-    96-102: 8 px of a 44 px hand); the other hand may be thinner than the disc and vanish."""
+    96-102: 8 px of a 44 px hand); the other hand may be thinner than the disc and vanish. It
+    trims what the disc does not reach anywhere, not only necks: a square's corners, a thin
+    ellipse's tips (a few per cent of the part), so it is one option among others, for the
+    stereo check to choose (`segmentation._agreeing_pieces`)."""
     if part.xs.size == 0:
         return part
     mask, x0, y0 = _part_mask(part, pad=1)

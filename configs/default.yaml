@@ -113,4 +113,4 @@ track:
   photo_min_contrast: 3.0        # grey-level standard deviation below which a patch is too flat to correlate
   photo_behind_mm: 100           # each point's correlation less that this far behind it along the line of sight (a shirt's broad stripes correlate near any depth; 0 = off)
   estimate: auto                 # sequence peak: best (the best legal path's own alpha) | mean (the elbow the path posterior expects: forward-backward over the same transitions) | auto (mean with one camera, best with both: measured, see README)
-  mean_temperature: 0.02         # estimate mean: similarity differences are weighed as exp(difference / this)
+  mean_temperature: 0.02         # estimate mean (and auto with one camera): similarity differences are weighed as exp(difference / this)

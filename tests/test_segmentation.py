@@ -711,11 +711,12 @@ def test_with_no_face_in_either_view_a_hand_twice_its_usual_size_is_none(setting
 
 
 def test_a_part_in_detached_pieces_is_split_largest_first() -> None:
-    # Two discs 2 px apart (one 8-connected gap), as the subject's two hands can be: two
-    # pieces, the larger first, that together are the part; one disc is the part itself.
-    h, w = 80, 120
-    big, small = _ellipse(h, w, (40, 30), (14, 14)), _ellipse(h, w, (40, 58), (10, 10))
-    assert not (big & small).any() and not (np.roll(big, 1, axis=0) & small).any()
+    # Two discs a few px apart, as the subject's two hands can be, the smaller one first in
+    # raster order: two pieces, the larger first, that together are the part. One disc is the
+    # part itself; so are two squares that touch only at a corner (8-connected).
+    h, w = 90, 120
+    small, big = _ellipse(h, w, (40, 18), (10, 10)), _ellipse(h, w, (40, 50), (14, 14))
+    assert not (big & small).any() and not (np.roll(big, -2, axis=0) & small).any()
     part = _part_of(big | small)
     split = skin_blobs.pieces(part)
     assert [p.area_px for p in split] == [big.sum(), small.sum()]
@@ -724,6 +725,10 @@ def test_a_part_in_detached_pieces_is_split_largest_first() -> None:
     whole = _part_of(big)
     assert skin_blobs.pieces(whole) == [whole]
     assert skin_blobs.thickest_piece(whole) is whole
+    corners = np.zeros((h, w), bool)
+    corners[10:13, 10:13] = corners[13:16, 13:16] = True
+    touching = _part_of(corners)
+    assert skin_blobs.pieces(touching) == [touching]
 
 
 def test_a_part_cut_at_its_neck_keeps_its_thickest_piece() -> None:
@@ -740,11 +745,21 @@ def test_a_part_cut_at_its_neck_keeps_its_thickest_piece() -> None:
     mask = np.zeros((h, w), bool)
     mask[cut.ys, cut.xs] = True
     assert (mask & big).sum() == big.sum() and not (mask & small).any()
-    assert (mask & bar & ~big).sum() <= 6 * 11
+    assert (mask & bar & ~big).sum() <= 6 * 3
     assert cut.uv_px == pytest.approx(_part_of(big).uv_px, abs=1.0)
     # An ellipse as long as the two, with no neck, is not cut.
     long = _part_of(_ellipse(h, w, (40, 50), (20, 40)))
     assert skin_blobs.thickest_piece(long) is long
+    # A part that fills its box (the disc must not fit by reaching beyond it): a square loses
+    # only the corners the disc does not reach; a 2 x 2 one is whole.
+    square = np.zeros((h, w), bool)
+    square[20:60, 30:70] = True
+    trimmed = skin_blobs.thickest_piece(_part_of(square))
+    assert 0.95 * square.sum() < trimmed.area_px < square.sum()
+    assert trimmed.uv_px == pytest.approx(_part_of(square).uv_px, abs=0.01)
+    tiny = np.zeros((h, w), bool)
+    tiny[5:7, 5:7] = True
+    assert skin_blobs.thickest_piece(_part_of(tiny)).area_px == 4
 
 
 def _disc_part(camera, X: np.ndarray, radius_px: int, shift_px=(0, 0)) -> np.ndarray:
@@ -772,14 +787,22 @@ def test_a_hand_joined_by_a_detached_piece_in_one_view_keeps_the_piece_that_agre
     assert chosen[0] is whole[0]
     assert chosen[1].area_px == hand_r.sum()
     assert chosen[1].uv_px == pytest.approx(right.project(hand[None])[0], abs=0.5)
-    # Where the whole pair agrees (the other piece level with the hand, along the epipolar
-    # line, moves the centre less than the limit), or the detached pieces are of the hand
-    # itself in both views alike, the whole stays.
+    # The left view's hand so joined (4 px apart), the right's whole: the left view's piece.
+    other_l = _disc_part(left, hand, 12, (0, 40))
+    chosen = segmentation._agreeing_pieces((_part_of(hand_l | other_l), _part_of(hand_r)), rig)
+    assert chosen[0].area_px == hand_l.sum() and chosen[1].area_px == hand_r.sum()
+    # Where the whole pair agrees, the whole stays: a speck beside the hand moves its centre
+    # less than the limit, and the same piece below the hand in both views moves both alike.
     beside = _disc_part(right, hand, 3, (0, 30))
     near = (_part_of(hand_l), _part_of(hand_r | beside))
     assert segmentation._agreeing_pieces(near, rig) == near
-    both = (_part_of(hand_l | _disc_part(left, hand, 12, (0, 38))), whole[1])
+    both = (_part_of(hand_l | other_l), whole[1])
     assert segmentation._agreeing_pieces(both, rig) == both
+    # So it does where even the best pair of pieces is more than `_PIECE_AGREES_PX` off (the
+    # left view's hand 3 px above where the right's puts it).
+    high = (_part_of(_disc_part(left, hand, 24, (0, -3))), whole[1])
+    assert segmentation._pair_reproj_px([(high[0], _part_of(hand_r))], rig)[0] > 1.0
+    assert segmentation._agreeing_pieces(high, rig) == high
     # Touching the hand, joined by a neck a fifth as thick as it: the same.
     neck = _disc_part(right, hand, 3, (0, 26)) | _disc_part(right, hand, 3, (0, 29))
     touching = (_part_of(hand_l), _part_of(hand_r | neck | other))
