@@ -383,9 +383,7 @@ def thickest_piece(part: BlobPart) -> BlobPart:
     if part.xs.size == 0:
         return part
     mask, x0, y0 = _part_mask(part, pad=1)
-    radius = float(cv2.distanceTransform(mask, cv2.DIST_L2, 3).max())
-    k = 2 * int(round(0.5 * radius)) + 1
-    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    disc = _half_inscribed_disc(mask)
     # The discs' centres, one piece per part the disc fits through; each piece's discs are
     # what of the part it covers.
     n, labels, stats, _ = cv2.connectedComponentsWithStats(cv2.erode(mask, disc),
@@ -512,13 +510,19 @@ _REACH_CELLS = 2
 _REACH_MAX_CHROMA = 0.02
 
 
+def _half_inscribed_disc(own: np.ndarray, min_px: int = 1) -> np.ndarray:
+    """The structuring element of a disc of half the largest inscribed radius of `own` (h, w),
+    `min_px` across at least."""
+    radius = float(cv2.distanceTransform(own.astype(np.uint8), cv2.DIST_L2, 3).max())
+    k = max(min_px, 2 * int(round(0.5 * radius)) + 1)
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+
+
 def _as_thick_as(own: np.ndarray, skin: np.ndarray, min_px: int) -> np.ndarray:
     """(h, w) bool: the part of `skin` that a disc of half the largest inscribed radius of
     `own` (h, w) bool, and `min_px` across at least, fits in (an opening)."""
-    radius = float(cv2.distanceTransform(own.astype(np.uint8), cv2.DIST_L2, 3).max())
-    k = max(min_px, 2 * int(round(0.5 * radius)) + 1)
-    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-    return cv2.morphologyEx(skin.astype(np.uint8), cv2.MORPH_OPEN, disc).astype(bool)
+    return cv2.morphologyEx(skin.astype(np.uint8), cv2.MORPH_OPEN,
+                            _half_inscribed_disc(own, min_px)).astype(bool)
 
 
 def _same_colour(blobs: SkinBlobs, own: np.ndarray, far: np.ndarray,

@@ -1866,9 +1866,7 @@ def test_a_hand_partly_behind_the_face_is_whole_by_its_outline(settings) -> None
 
 def _part_of(mask: np.ndarray) -> skin_blobs.BlobPart:
     ys, xs = np.nonzero(mask)
-    return skin_blobs.BlobPart(xs.astype(np.int64), ys.astype(np.int64),
-                               np.array([xs.mean(), ys.mean()]), float(ys.size),
-                               np.array([xs.min(), ys.min(), xs.max(), ys.max()], np.float64))
+    return skin_blobs.pixels_part(xs.astype(np.int64), ys.astype(np.int64))
 
 
 def _complete(this: np.ndarray, other: np.ndarray) -> np.ndarray:
