@@ -21,6 +21,32 @@ def shoulder_from_head(head_mm: np.ndarray, subject: Subject) -> np.ndarray:
     return np.asarray(head_mm, dtype=np.float64) + np.asarray(subject.shoulder_from_head_mm)
 
 
+def hand_from_skin(shoulder_mm: np.ndarray, skin_mm: np.ndarray, subject: Subject
+                   ) -> np.ndarray:
+    """The hand centre (3,) from the centre of mass of the hand's visible skin (3,).
+
+    A sleeve hides the near end of the hand, so its skin's centre lies beyond the hand centre
+    along the forearm, by `subject.hand_skin_offset_mm` (d). Then the elbow is U from the
+    shoulder and F + d from the skin's centre, which gives the forearm's angle beta to the
+    shoulder-skin line, the same for every elbow on the circle; the hand centre is d cos(beta)
+    nearer the shoulder along that line. This is exact along the line, which sets the circle's
+    radius; the part across it (d sin(beta), its direction depending on the elbow) is left out.
+    """
+    S = np.asarray(shoulder_mm, dtype=np.float64)
+    M = np.asarray(skin_mm, dtype=np.float64)
+    off = subject.hand_skin_offset_mm
+    d = float(np.linalg.norm(M - S))
+    if off <= 0 or not np.isfinite(d) or d < 1e-6:
+        return M
+    U, F = subject.upper_arm_mm, subject.forearm_mm + off
+    if d >= U + F:
+        cos_beta = 1.0
+    else:
+        # (M - E) . n for an elbow E at U from S and F from M, over F.
+        cos_beta = float(np.clip((d * d + F * F - U * U) / (2.0 * d * F), -1.0, 1.0))
+    return M + (S - M) * (off * cos_beta / d)
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -13,6 +13,7 @@ import dataclasses
 import difflib
 import math
 import re
+import types
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -61,6 +62,8 @@ class Subject:
     shoulder_from_head_mm: tuple[float, float, float] = _spec("three lengths in mm (x, y, z)")
     torso: Cylinder = _spec("a mapping")
     head: Cylinder = _spec("a mapping")
+    hand_skin_offset_mm: float | Literal["auto"] = _spec("a length in mm >= 0, or auto", 0.0,
+                                                         None)
 
 
 @dataclass(frozen=True)
@@ -372,6 +375,13 @@ def _convert_leaf(value: Any, hint: Any, meta: Mapping[str, Any], where: str, de
         return math.radians(out) if degrees else out
 
     origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        for arg in typing.get_args(hint):
+            try:
+                return _convert_leaf(value, arg, meta, where, degrees)
+            except ConfigError:
+                pass
+        fail()
     if origin is Literal:
         if value not in typing.get_args(hint):
             choices = ", ".join(typing.get_args(hint))
@@ -465,15 +475,20 @@ class ResolvedConfig:
     merged: Mapping[str, Any]
     origin: Mapping[str, str]
 
-    def section(self, *names: str) -> dict[str, Any]:
+    def section(self, *names: str, without: typing.Iterable[str] = ()) -> dict[str, Any]:
         """The merged mapping of the given keys (used to hash a stage's inputs): top-level keys,
-        or dotted paths to one part of a section ("track.limits"), kept under their path."""
+        or dotted paths to one part of a section ("track.limits"), kept under their path;
+        leaving out the dotted keys `without` (settings of that section the stage never reads)."""
         out: dict[str, Any] = {}
         for name in names:
             value = self.merged
             for part in name.split("."):
                 value = value[part]
             out[name] = copy.deepcopy(value)
+        for path in without:
+            name, _, key = path.rpartition(".")
+            if isinstance(out.get(name), dict):
+                out[name].pop(key, None)
         return out
 
 

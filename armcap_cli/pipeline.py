@@ -330,7 +330,11 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Se
     """The tracker over every frame of points3d.csv: trajectory.csv, similarity/, track_log.csv.
     The frames themselves are read (streamed) only for the stereo cue (`track.photo_weight`)."""
     import csv
+    import json
     from collections import Counter
+    from dataclasses import replace
+
+    import numpy as np
 
     from armcap_cli import tracking, triangulation
     from armcap_cli.rig import read_rig
@@ -349,19 +353,39 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Se
     counts: Counter[str] = Counter()
     frames_source = frame_source(session) if tracking.uses_photo(s.track) else None
 
-    def observations():
-        for i in range(len(points)):
+    def observations(every: int = 1):
+        for i in range(0, len(points), every):
             frame = int(points.frames[i])
             grey = None if frames_source is None else frames_source.read(frame).grey()
             yield (frame, frame / s.fps, points.head_mm[i], points.hand_mm[i],
                    {c: silhouettes.mask(frame, c) for c in cams}, grey)
+
+    subject, offset_line = s.subject, ""
+    if subject.hand_skin_offset_mm == "auto":
+        from armcap_cli import skin_offset
+
+        sample = [skin_offset.frame_scores(frame, t, head, hand, masks, rig, subject, s.track,
+                                           grey=grey)
+                  for frame, t, head, hand, masks, grey in progress(
+                      observations(skin_offset.SAMPLE_EVERY),
+                      total=-(-len(points) // skin_offset.SAMPLE_EVERY), desc="skin offset",
+                      quiet=quiet)]
+        estimate = skin_offset.choose(np.array(sample))
+        subject = replace(subject, hand_skin_offset_mm=estimate.offset_mm)
+        outputs.write_text(out_dir / "skin_offset.json", json.dumps({
+            "offset_mm": estimate.offset_mm, "offsets_mm": list(estimate.offsets_mm),
+            "mean_similarity": [round(m, 6) for m in estimate.mean_similarity],
+            "frames": estimate.frames, "sampled_every": skin_offset.SAMPLE_EVERY}, indent=1))
+        offset_line = f", hand skin offset {estimate.offset_mm:g} mm (estimated)"
+    else:
+        (out_dir / "skin_offset.json").unlink(missing_ok=True)   # an earlier auto run's
 
     def causal():
         history = tracking.History()
         for frame, t, head, hand, masks, grey in progress(observations(), total=len(points),
                                                           desc="track", quiet=quiet):
             result, curve, history = tracking.track_frame(frame, t, head, hand, masks, rig,
-                                                          s.subject, s.track, history, grey=grey)
+                                                          subject, s.track, history, grey=grey)
             yield result, curve
 
     def sequence():
@@ -369,7 +393,7 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Se
         # alpha grid each), then the best path over the whole session.
         from armcap_cli import smoothing
 
-        frames = [tracking.frame_candidate_layers(frame, t, head, hand, masks, rig, s.subject,
+        frames = [tracking.frame_candidate_layers(frame, t, head, hand, masks, rig, subject,
                                                   s.track, grey=grey)
                   for frame, t, head, hand, masks, grey in progress(
                       observations(), total=len(points), desc="track", quiet=quiet)]
@@ -399,7 +423,7 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Se
     n = len(points)
     rms = "n/a" if rig.rms_px != rig.rms_px else f"{rig.rms_px:.3f} px"
     return (f"tracked: {counts[tracking.OK]} of {n} frames ok, commonest failure "
-            f"{_commonest(dict(counts), tracking.OK)}, calibration RMS {rms} -> "
+            f"{_commonest(dict(counts), tracking.OK)}, calibration RMS {rms}{offset_line} -> "
             f"{out_dir / 'trajectory.csv'}")
 
 
@@ -436,7 +460,9 @@ def track_session(session_path: Path, *, out: Path | None = None, force: bool = 
                             lambda: run_calibrate(session.root, **kw).splitlines()[-1]))
     seg = out_dir / "segment"
     key = manifest.stage_key([session.frames_dir, root / "background", calibration_yaml],
-                             resolved.section("segment", "subject", "track.limits"), root=root)
+                             resolved.section("segment", "subject", "track.limits",
+                                              without=("subject.hand_skin_offset_mm",)),
+                             root=root)
     lines.append(_stage(out_dir, "segment", key, [seg / "blobs.csv", seg / "silhouettes.bin"],
                         force, lambda: run_segment(session.root, **kw)))
     key = manifest.stage_key([seg / "blobs.csv", calibration_yaml],

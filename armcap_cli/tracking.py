@@ -399,7 +399,8 @@ def frame_candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_
     Parameters
     ----------
     head_mm, hand_mm : (3,) float64
-        Triangulated head point and hand centre, world (left camera) frame; NaN if not found.
+        Triangulated head point and hand (its visible skin's centre: the hand centre is placed
+        back from it by `body.hand_from_skin`), world (left camera) frame; NaN if not found.
     silhouettes : {"left"|"right": (H, W) uint8}
         Arm silhouettes (0 background, 1 arm, 2 head/torso area, 3 arm in front of it) of the
         cameras to match in.
@@ -422,12 +423,14 @@ def frame_candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_
     shoulder = body.shoulder_from_head(head, subject)
     if not np.all(np.isfinite(hand)):
         return [failed(NO_HAND, shoulder, _nan3())]
+    skin = hand
+    hand = body.hand_from_skin(shoulder, skin, subject)
     reach = subject.upper_arm_mm + subject.forearm_mm
     sh = float(np.linalg.norm(hand - shoulder))
     layers = []
     values = match_values_by_camera(silhouettes, hand, rig, settings)
     slides = reach_slides(sh, reach, settings.reach_slack_mm)
-    if hand_at_border(hand, rig):
+    if hand_at_border(skin, rig):
         # Cut by the image border in both views, the hand's centre of mass lies towards the
         # inside of the image, where the arm comes from: it may be farther out than measured.
         slides = np.concatenate([slides, -away_slides(sh, reach, settings.reach_slack_mm)[1:]])

@@ -20,6 +20,7 @@ subject:                         # body model, camera axes (x right, y down, z f
     centre_from_head_mm: [0, 0, 90]
     radii_mm: [80, 95]
     height_mm: 230
+  hand_skin_offset_mm: 0         # mm: the hand's visible skin has its centre this far beyond the hand centre along the forearm (a sleeve over the hand's near end); the tracker puts the hand centre back by it. 0: the paper (the skin's centre is the hand); auto: the offset (0-12 mm) whose poses match a sample of the session's frames best (see README: it helps loose sleeves, costs close ones)
 
 calibration:
   min_views: 8                   # fewer usable stereo pairs than this is an error

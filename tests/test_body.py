@@ -196,6 +196,42 @@ def test_shoulder_from_head(settings):
                                head + np.array([170.0, 230.0, 70.0]))
 
 
+@pytest.mark.parametrize("offset", [4.0, 9.0, 15.0])
+def test_hand_from_skin_is_exact_along_the_shoulder_skin_line(rng, settings, offset):
+    # The skin's centre M lies `offset` beyond the hand centre H along the forearm. The estimate
+    # is H exactly along S-M (what sets the circle's radius) and off it only across the line,
+    # by offset * sin(beta).
+    import dataclasses
+    subject = dataclasses.replace(settings.subject, hand_skin_offset_mm=offset)
+    S0 = np.array([150.0, 60.0, 1750.0])
+    angles = _random_table1_angles(rng, 200)
+    E, H = body.angles_to_joints(angles, S0, upper_arm_mm=subject.upper_arm_mm,
+                                 forearm_mm=subject.forearm_mm)
+    f = (H - E) / np.linalg.norm(H - E, axis=1, keepdims=True)
+    M = H + offset * f
+    for e, h, m, fk in zip(E, H, M, f, strict=True):
+        est = body.hand_from_skin(S0, m, subject)
+        n = (m - S0) / np.linalg.norm(m - S0)
+        assert (est - h) @ n == pytest.approx(0.0, abs=1e-9)
+        sin_beta = np.linalg.norm(fk - (fk @ n) * n)
+        assert np.linalg.norm(est - h) == pytest.approx(offset * sin_beta, abs=1e-9)
+        # the elbow is as far from the estimate as the forearm, up to the part across the line
+        assert abs(np.linalg.norm(est - e) - subject.forearm_mm) <= offset * sin_beta + 1e-9
+
+
+def test_hand_from_skin_without_offset_and_beyond_reach(settings):
+    import dataclasses
+    S0 = np.array([0.0, 0.0, 1800.0])
+    M = S0 + np.array([300.0, 400.0, -200.0])
+    none = dataclasses.replace(settings.subject, hand_skin_offset_mm=0.0)
+    assert np.array_equal(body.hand_from_skin(S0, M, none), M)   # the paper's hand
+    subject = dataclasses.replace(settings.subject, hand_skin_offset_mm=10.0)
+    far = S0 + np.array([0.0, 800.0, 0.0])   # beyond the arm's 650 mm: the forearm along S-M
+    np.testing.assert_allclose(body.hand_from_skin(S0, far, subject), S0 + [0.0, 790.0, 0.0])
+    nan = np.full(3, np.nan)
+    assert np.isnan(body.hand_from_skin(S0, nan, subject)).all()
+
+
 # ---------------------------------------------------------------------------- Table 1 limits
 
 

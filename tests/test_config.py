@@ -209,6 +209,10 @@ def test_unknown_key_below_a_leaf_is_blamed_on_its_layer():
     ("subject:\n  forearm_mm: -360\n",
      "subject.forearm_mm must be a positive length in mm, got -360"),
     ("subject:\n  forearm_mm: 0\n", "subject.forearm_mm must be a positive length in mm, got 0"),
+    ("subject:\n  hand_skin_offset_mm: -2\n",
+     "subject.hand_skin_offset_mm must be a length in mm >= 0, or auto, got -2"),
+    ("subject:\n  hand_skin_offset_mm: estimate\n",
+     "subject.hand_skin_offset_mm must be a length in mm >= 0, or auto, got 'estimate'"),
     ("segment:\n  downsample: 0\n", "segment.downsample must be a whole number in [1, 64], got 0"),
     ("segment:\n  downsample: 65\n",
      "segment.downsample must be a whole number in [1, 64], got 65"),
@@ -346,3 +350,10 @@ def test_a_stage_key_can_hash_one_part_of_a_section():
     flexed = load_config(overrides=["track.limits.theta_e_deg=[0, 150]"]).section(
         "segment", "track.limits")
     assert flexed != base
+
+
+@pytest.mark.parametrize(("text", "value"), [("8", 8.0), ("0", 0.0), ("auto", "auto")])
+def test_hand_skin_offset_is_a_length_or_auto(text, value):
+    got = config_mod.load_config(overrides=[f"subject.hand_skin_offset_mm={text}"])
+    assert got.settings.subject.hand_skin_offset_mm == value
+    assert type(got.settings.subject.hand_skin_offset_mm) is type(value)

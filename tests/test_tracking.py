@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -12,7 +13,9 @@ from armcap_cli import body, config, geometry, tracking
 from armcap_cli.rig import StereoRig
 
 SETTINGS = config.load_config().settings
-SUBJECT = SETTINGS.subject
+# Our own synthesis draws the arm to the hand centre (no sleeve over the hand): the measured
+# hand is the hand centre, no skin offset to take back.
+SUBJECT = dataclasses.replace(SETTINGS.subject, hand_skin_offset_mm=0.0)
 L1, L2 = SUBJECT.upper_arm_mm, SUBJECT.forearm_mm
 HEAD = np.array([-60.0, -180.0, 1700.0])
 SHOULDER = body.shoulder_from_head(HEAD, SUBJECT)
@@ -312,3 +315,28 @@ def test_never_stuck_relaxes_the_temporal_limits(rig: StereoRig) -> None:
     later, _, _ = tracking.track_frame(20, 0.7, HEAD, H, sils, rig, SUBJECT, SETTINGS.track,
                                        history)
     assert later.status == tracking.OK
+
+
+@pytest.mark.parametrize("offset", [8.0, 15.0])
+def test_track_frame_places_the_hand_centre_behind_the_skin(rig: StereoRig, offset: float
+                                                            ) -> None:
+    # A nearly straight arm, where a hand point beyond the hand centre straightens the circle:
+    # measured at its skin's centre `offset` along the forearm, the hand is put back, and the
+    # elbow is found where it is; taken as the hand centre itself, the elbow is far off.
+    E, H = _pose(100, 20, 35, -20)
+    sils = {c: cv2.dilate(_draw_arm(rig, c, SHOULDER, E, H), np.ones((5, 5), np.uint8))
+            for c in ("left", "right")}
+    skin = H + offset * (H - E) / np.linalg.norm(H - E)
+    settings = _track(alpha_step_rad=math.radians(1.0), reach_slack_mm=0.0)
+    told = dataclasses.replace(SUBJECT, hand_skin_offset_mm=offset)
+    found, _, _ = tracking.track_frame(0, 0.0, HEAD, skin, sils, rig, told, settings,
+                                       tracking.History())
+    naive, _, _ = tracking.track_frame(0, 0.0, HEAD, skin, sils, rig, SUBJECT, settings,
+                                       tracking.History())
+    assert found.status == naive.status == tracking.OK
+    f = (H - E) / np.linalg.norm(H - E)
+    n = (skin - SHOULDER) / np.linalg.norm(skin - SHOULDER)
+    assert np.linalg.norm(found.hand_mm - H) <= offset * np.linalg.norm(f - (f @ n) * n) + 1e-6
+    assert np.array_equal(naive.hand_mm, skin)
+    err, err_naive = (np.linalg.norm(r.elbow_mm - E) for r in (found, naive))
+    assert err < 8.0 and err_naive > 2 * err + 5.0
