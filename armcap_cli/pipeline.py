@@ -354,9 +354,10 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Se
     frames_source = frame_source(session) if tracking.uses_photo(s.track) else None
 
     def observations(every: int = 1):
+        read = None if frames_source is None else frames_source.forward_reader()
         for i in range(0, len(points), every):
             frame = int(points.frames[i])
-            grey = None if frames_source is None else frames_source.read(frame).grey()
+            grey = None if read is None else read(frame).grey()
             yield (frame, frame / s.fps, points.head_mm[i], points.hand_mm[i],
                    {c: silhouettes.mask(frame, c) for c in cams}, grey)
 

@@ -6,9 +6,10 @@ stays flat however long a session is. Every layout fault is a `SessionLayoutErro
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -203,6 +204,28 @@ class FrameSource:
         finally:
             for cap in caps:
                 cap.release()
+
+    def forward_reader(self) -> Callable[[int], FramePair]:
+        """`read` for indices that mostly increase (the track stage's frames, or every fourth of
+        them): a video is decoded in one pass, each frame once, where `read` decodes from the
+        start for every frame (quadratic in the session's length). An index behind the last one
+        read starts a new pass; image files are read as `read` reads them."""
+        if self.kind == "images":
+            return self.read
+        state: dict[str, Any] = {"pairs": None, "next": 0}
+
+        def read(index: int) -> FramePair:
+            if not 0 <= index < len(self):
+                return self.read(index)   # its error names the frame
+            if state["pairs"] is None or index < state["next"]:
+                state["pairs"], state["next"] = self.iter_pairs(index), index
+            while state["next"] < index:
+                next(state["pairs"])
+                state["next"] += 1
+            state["next"] += 1
+            return next(state["pairs"])
+
+        return read
 
     def read(self, index: int) -> FramePair:
         """One frame pair by index."""

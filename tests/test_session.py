@@ -216,6 +216,30 @@ def test_video_form_reads_the_same_frames(make_session):
     assert _close(source.read(4).left_bgr, frame_bgr(4, "left"), 12)
 
 
+def test_forward_reader_decodes_a_video_once_for_increasing_frames(make_session, monkeypatch):
+    # The track stage reads its frames in order (every fourth first, for a skin offset
+    # estimate): one pass through the video, not one from its start per frame as `read` makes.
+    from armcap_cli.session import FrameSource
+    root = make_session(n_frames=6, video=True)
+    source = _source(root)
+    passes = []
+    plain = FrameSource.iter_pairs
+
+    def counted(self, start=0, stop=None):
+        passes.append(start)
+        return plain(self, start, stop)
+
+    monkeypatch.setattr(FrameSource, "iter_pairs", counted)
+    read = source.forward_reader()
+    for k in (0, 2, 3, 5):
+        pair = read(k)
+        assert pair.index == k and _close(pair.left_bgr, frame_bgr(k, "left"), 12)
+    assert passes == [0]
+    assert read(1).index == 1 and passes == [0, 1]   # going back starts a new pass
+    with pytest.raises(SessionLayoutError, match="frame 6 does not exist"):
+        read(6)
+
+
 def test_video_frame_counts_differ(tmp_path):
     root = tmp_path / "s"
     write_video(root / "frames" / "left.mp4", [frame_bgr(k, "left") for k in range(5)])
