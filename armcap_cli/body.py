@@ -23,28 +23,44 @@ def shoulder_from_head(head_mm: np.ndarray, subject: Subject) -> np.ndarray:
 
 def hand_from_skin(shoulder_mm: np.ndarray, skin_mm: np.ndarray, subject: Subject
                    ) -> np.ndarray:
-    """The hand centre (3,) from the centre of mass of the hand's visible skin (3,).
+    """The hand centre from the centre of mass of the hand's visible skin.
 
     A sleeve hides the near end of the hand, so its skin's centre lies beyond the hand centre
-    along the forearm, by `subject.hand_skin_offset_mm` (d). Then the elbow is U from the
-    shoulder and F + d from the skin's centre, which gives the forearm's angle beta to the
-    shoulder-skin line, the same for every elbow on the circle; the hand centre is d cos(beta)
-    nearer the shoulder along that line. This is exact along the line, which sets the circle's
-    radius; the part across it (d sin(beta), its direction depending on the elbow) is left out.
+    along the forearm, by the offset `subject.hand_skin_offset_mm`. Then the elbow is U from the
+    shoulder and F + offset from the skin's centre, which gives the forearm's angle beta to the
+    shoulder-skin line, the same for every elbow on the circle; the hand centre is offset x
+    cos(beta) nearer the shoulder along that line. This is exact along the line, which sets the
+    circle's radius; the part across it (offset x sin(beta), its direction depending on the
+    elbow) is left out.
+
+    Parameters
+    ----------
+    shoulder_mm, skin_mm : (3,) float64
+        The shoulder centre and the skin's centre of mass (NaN where not found), mm.
+    subject : Subject
+        With a number for `hand_skin_offset_mm` (`auto` is resolved per session first:
+        `skin_offset`).
+
+    Returns
+    -------
+    (3,) float64: the hand centre; the skin's centre itself without an offset, and where no
+    elbow reaches both (too close to the shoulder for the arm).
     """
+    offset = subject.hand_skin_offset_mm
+    if isinstance(offset, str):
+        raise ValueError(f"hand_skin_offset_mm {offset!r} must be resolved to a length first")
     S = np.asarray(shoulder_mm, dtype=np.float64)
     M = np.asarray(skin_mm, dtype=np.float64)
-    off = subject.hand_skin_offset_mm
-    d = float(np.linalg.norm(M - S))
-    if off <= 0 or not np.isfinite(d) or d < 1e-6:
+    sm_mm = float(np.linalg.norm(M - S))
+    U, F = subject.upper_arm_mm, subject.forearm_mm + offset
+    if offset <= 0 or not np.isfinite(sm_mm) or sm_mm <= abs(F - U):
         return M
-    U, F = subject.upper_arm_mm, subject.forearm_mm + off
-    if d >= U + F:
+    if sm_mm >= U + F:
         cos_beta = 1.0
     else:
-        # (M - E) . n for an elbow E at U from S and F from M, over F.
-        cos_beta = float(np.clip((d * d + F * F - U * U) / (2.0 * d * F), -1.0, 1.0))
-    return M + (S - M) * (off * cos_beta / d)
+        # (M - E) . n / F for an elbow E at U from S and F from M: the law of cosines at M.
+        cos_beta = float(np.clip((sm_mm**2 + F * F - U * U) / (2.0 * sm_mm * F), -1.0, 1.0))
+    return M + (S - M) * (offset * cos_beta / sm_mm)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

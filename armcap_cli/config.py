@@ -62,8 +62,8 @@ class Subject:
     shoulder_from_head_mm: tuple[float, float, float] = _spec("three lengths in mm (x, y, z)")
     torso: Cylinder = _spec("a mapping")
     head: Cylinder = _spec("a mapping")
-    hand_skin_offset_mm: float | Literal["auto"] = _spec("a length in mm >= 0, or auto", 0.0,
-                                                         None)
+    hand_skin_offset_mm: float | Literal["auto"] = _spec("a length in mm in [0, 50], or auto",
+                                                         0.0, 50.0)
 
 
 @dataclass(frozen=True)
@@ -487,8 +487,8 @@ class ResolvedConfig:
             out[name] = copy.deepcopy(value)
         for path in without:
             name, _, key = path.rpartition(".")
-            if isinstance(out.get(name), dict):
-                out[name].pop(key, None)
+            assert isinstance(out.get(name), dict) and key in out[name], f"no {path} to leave out"
+            del out[name][key]
         return out
 
 

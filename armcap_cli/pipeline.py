@@ -69,7 +69,9 @@ def run_info(session_path: Path, *, config_file: Path | None = None,
                      f" ({path.name})")
     lines.append(f"ground truth: {'yes' if session.ground_truth_csv.exists() else 'no'}")
     sub = s.subject
-    lines.append(f"subject:      upper arm {sub.upper_arm_mm:g} mm, forearm {sub.forearm_mm:g} mm")
+    offset = sub.hand_skin_offset_mm
+    lines.append(f"subject:      upper arm {sub.upper_arm_mm:g} mm, forearm {sub.forearm_mm:g} mm,"
+                 f" hand skin offset {offset if isinstance(offset, str) else f'{offset:g} mm'}")
     return "\n".join(lines)
 
 
@@ -373,13 +375,8 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Se
                       quiet=quiet)]
         estimate = skin_offset.choose(np.array(sample))
         subject = replace(subject, hand_skin_offset_mm=estimate.offset_mm)
-        outputs.write_text(out_dir / "skin_offset.json", json.dumps({
-            "offset_mm": estimate.offset_mm, "offsets_mm": list(estimate.offsets_mm),
-            "mean_similarity": [round(m, 6) for m in estimate.mean_similarity],
-            "frames": estimate.frames, "sampled_every": skin_offset.SAMPLE_EVERY}, indent=1))
-        offset_line = f", hand skin offset {estimate.offset_mm:g} mm (estimated)"
-    else:
-        (out_dir / "skin_offset.json").unlink(missing_ok=True)   # an earlier auto run's
+        offset_line = f", hand skin offset {estimate.offset_mm:g} mm " + (
+            "(estimated)" if estimate.frames else "(no sampled frame posed at every offset)")
 
     def causal():
         history = tracking.History()
@@ -421,11 +418,31 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Se
     except BaseException:
         curves.abort()
         raise
+    if offset_line:
+        outputs.write_text(out_dir / "skin_offset.json", json.dumps({
+            "offset_mm": estimate.offset_mm, "offsets_mm": list(estimate.offsets_mm),
+            "mean_similarity": [round(m, 6) if np.isfinite(m) else None
+                                for m in estimate.mean_similarity],
+            "frames": estimate.frames, "sampled_every": skin_offset.SAMPLE_EVERY}, indent=1))
+    else:
+        (out_dir / "skin_offset.json").unlink(missing_ok=True)   # an earlier auto run's
     n = len(points)
     rms = "n/a" if rig.rms_px != rig.rms_px else f"{rig.rms_px:.3f} px"
     return (f"tracked: {counts[tracking.OK]} of {n} frames ok, commonest failure "
             f"{_commonest(dict(counts), tracking.OK)}, calibration RMS {rms}{offset_line} -> "
             f"{out_dir / 'trajectory.csv'}")
+
+
+def _track_key_settings(resolved: config_mod.ResolvedConfig) -> dict:
+    """The settings the track stage depends on. The hand's skin offset is hashed as read (8 and
+    8.0 alike) and left out at 0, the paper's hand: outputs tracked before it existed stay
+    fresh."""
+    out = resolved.section("fps", "subject", "triangulate", "track",
+                           without=("subject.hand_skin_offset_mm",))
+    offset = resolved.settings.subject.hand_skin_offset_mm
+    if offset != 0:
+        out["subject"]["hand_skin_offset_mm"] = offset
+    return out
 
 
 def _stage(out_dir: Path, name: str, key: str, artefacts: list[Path], force: bool, run) -> str:
@@ -473,8 +490,10 @@ def track_session(session_path: Path, *, out: Path | None = None, force: bool = 
     key = manifest.stage_key([out_dir / "points3d.csv", seg / "silhouettes.bin",
                               calibration_yaml] +
                              ([session.frames_dir] if uses_photo(resolved.settings.track) else []),
-                             resolved.section("fps", "subject", "triangulate", "track"), root=root)
-    track_line = _stage(out_dir, "track", key, [out_dir / "trajectory.csv"], force,
+                             _track_key_settings(resolved), root=root)
+    auto = resolved.settings.subject.hand_skin_offset_mm == "auto"
+    track_line = _stage(out_dir, "track", key, [out_dir / "trajectory.csv"] +
+                        ([out_dir / "skin_offset.json"] if auto else []), force,
                         lambda: _track_stage(out_dir, resolved, session, quiet=quiet))
     write_config_used(out_dir, resolved)
     lines.append(track_line or f"tracked: up to date -> {out_dir / 'trajectory.csv'}")

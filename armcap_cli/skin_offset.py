@@ -41,8 +41,21 @@ def frame_scores(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.nda
                  silhouettes: dict[str, np.ndarray], rig: StereoRig, subject: Subject,
                  settings: TrackSettings, *, grey: dict[str, np.ndarray] | None = None,
                  offsets_mm: Iterable[float] = OFFSETS_MM) -> np.ndarray:
-    """(K,) for each offset, the frame's best legal similarity (less its hand slide's cost,
-    as the tracker weighs it); NaN where that offset leaves no legal pose."""
+    """The frame's best legal similarity for each skin offset tried.
+
+    Parameters
+    ----------
+    frame, time_s, head_mm, hand_mm, silhouettes, rig, settings, grey
+        As for `tracking.frame_candidates`; `hand_mm` is the triangulated skin's centre.
+    subject : Subject
+        The body model; its own `hand_skin_offset_mm` is not used (each offset replaces it).
+    offsets_mm : the offsets to try, mm.
+
+    Returns
+    -------
+    (K,) float64: per offset the best legal similarity less its hand slide's cost (as the
+    tracker weighs a slide near full reach); NaN where that offset leaves no legal pose.
+    """
     out = []
     for off in offsets_mm:
         c = tracking.frame_candidates(frame, time_s, head_mm, hand_mm, silhouettes, rig,
@@ -56,8 +69,20 @@ def frame_scores(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.nda
 
 
 def choose(scores: np.ndarray, offsets_mm: Iterable[float] = OFFSETS_MM) -> Estimate:
-    """The offset of the best mean over the frames (rows of `scores` (F, K)) that every offset
-    could pose; the smallest on a tie, 0 when no frame could be posed by all."""
+    """The offset whose frames match best on average.
+
+    Parameters
+    ----------
+    scores : (F, K) float64
+        `frame_scores` of F frames; rows with a NaN (an offset that left no pose) are left out
+        for every offset, so that each mean is over the same frames.
+    offsets_mm : the K offsets the columns are for, mm.
+
+    Returns
+    -------
+    Estimate: the offset of the highest mean (the smallest on a tie; 0, and NaN means, when no
+    frame could be posed at every offset), the means, and how many frames they are over.
+    """
     offsets = tuple(float(o) for o in offsets_mm)
     s = np.asarray(scores, float).reshape(-1, len(offsets))
     common = np.isfinite(s).all(axis=1)

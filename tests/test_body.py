@@ -230,6 +230,33 @@ def test_hand_from_skin_without_offset_and_beyond_reach(settings):
     np.testing.assert_allclose(body.hand_from_skin(S0, far, subject), S0 + [0.0, 790.0, 0.0])
     nan = np.full(3, np.nan)
     assert np.isnan(body.hand_from_skin(S0, nan, subject)).all()
+    # no elbow reaches both (the skin at the shoulder, or nearer it than forearm + offset - upper
+    # arm): the skin's centre is kept, not pushed through the shoulder
+    np.testing.assert_array_equal(body.hand_from_skin(S0, S0, subject), S0)
+    near = S0 + np.array([0.0, 60.0, 0.0])   # 60 < 370 - 290
+    np.testing.assert_array_equal(body.hand_from_skin(S0, near, subject), near)
+    with pytest.raises(ValueError, match="resolved"):
+        body.hand_from_skin(S0, M, dataclasses.replace(subject, hand_skin_offset_mm="auto"))
+
+
+def test_hand_from_skin_with_an_upper_arm_longer_than_the_forearm(rng, settings):
+    # Then a folded arm's forearm points back towards the shoulder (cos(beta) < 0): the hand
+    # centre lies beyond the skin's centre, still exactly on the line.
+    import dataclasses
+    subject = dataclasses.replace(settings.subject, upper_arm_mm=420.0, forearm_mm=250.0,
+                                  hand_skin_offset_mm=10.0)
+    S0 = np.array([150.0, 60.0, 1750.0])
+    angles = _random_table1_angles(rng, 300)
+    E, H = body.angles_to_joints(angles, S0, upper_arm_mm=420.0, forearm_mm=250.0)
+    f = (H - E) / np.linalg.norm(H - E, axis=1, keepdims=True)
+    M = H + 10.0 * f
+    backwards = 0
+    for h, m, fk in zip(H, M, f, strict=True):
+        n = (m - S0) / np.linalg.norm(m - S0)
+        est = body.hand_from_skin(S0, m, subject)
+        assert (est - h) @ n == pytest.approx(0.0, abs=1e-9)
+        backwards += fk @ n < 0
+    assert backwards > 10
 
 
 # ---------------------------------------------------------------------------- Table 1 limits

@@ -210,9 +210,11 @@ def test_unknown_key_below_a_leaf_is_blamed_on_its_layer():
      "subject.forearm_mm must be a positive length in mm, got -360"),
     ("subject:\n  forearm_mm: 0\n", "subject.forearm_mm must be a positive length in mm, got 0"),
     ("subject:\n  hand_skin_offset_mm: -2\n",
-     "subject.hand_skin_offset_mm must be a length in mm >= 0, or auto, got -2"),
+     "subject.hand_skin_offset_mm must be a length in mm in [0, 50], or auto, got -2"),
+    ("subject:\n  hand_skin_offset_mm: 51\n",
+     "subject.hand_skin_offset_mm must be a length in mm in [0, 50], or auto, got 51"),
     ("subject:\n  hand_skin_offset_mm: estimate\n",
-     "subject.hand_skin_offset_mm must be a length in mm >= 0, or auto, got 'estimate'"),
+     "subject.hand_skin_offset_mm must be a length in mm in [0, 50], or auto, got 'estimate'"),
     ("segment:\n  downsample: 0\n", "segment.downsample must be a whole number in [1, 64], got 0"),
     ("segment:\n  downsample: 65\n",
      "segment.downsample must be a whole number in [1, 64], got 65"),
@@ -357,3 +359,18 @@ def test_hand_skin_offset_is_a_length_or_auto(text, value):
     got = config_mod.load_config(overrides=[f"subject.hand_skin_offset_mm={text}"])
     assert got.settings.subject.hand_skin_offset_mm == value
     assert type(got.settings.subject.hand_skin_offset_mm) is type(value)
+
+
+def test_the_track_stage_key_leaves_a_zero_skin_offset_out_and_reads_the_rest():
+    # Outputs tracked before the setting existed stay fresh at its default 0; 8 and 8.0 are one
+    # setting, not two.
+    from armcap_cli import pipeline
+
+    def key(*overrides):
+        return pipeline._track_key_settings(config_mod.load_config(overrides=overrides))
+
+    assert "hand_skin_offset_mm" not in key()["subject"]
+    assert key() == key("subject.hand_skin_offset_mm=0.0")
+    assert key("subject.hand_skin_offset_mm=8") == key("subject.hand_skin_offset_mm=8.0")
+    assert key("subject.hand_skin_offset_mm=8")["subject"]["hand_skin_offset_mm"] == 8.0
+    assert key("subject.hand_skin_offset_mm=auto") != key()

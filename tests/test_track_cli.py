@@ -155,10 +155,15 @@ def test_evaluate_gives_the_ok_rate_where_head_and_hand_are_visible(tracked: Pat
     assert f"visible in both views: {len(measurable)} frames, {100 * want:.1f} % ok" in text
 
 
-def test_skin_offset_auto_is_estimated_once_per_session_and_reruns_only_track(tracked: Path
+@pytest.mark.parametrize("peak", ["sequence", "exhaustive"])
+def test_skin_offset_auto_is_estimated_once_per_session_and_reruns_only_track(tracked: Path,
+                                                                               peak: str
                                                                                ) -> None:
     # The offset is a tracker setting in the subject section: segmentation does not read it.
     out = tracked / "armcap"
+    mode = [f"track.peak={peak}"]
+    if peak != "sequence":
+        pipeline.track_session(tracked, quiet=True, overrides=mode)
     before = read_csv_trajectory(out / "trajectory.csv")
 
     def unslid() -> np.ndarray:
@@ -168,11 +173,12 @@ def test_skin_offset_auto_is_estimated_once_per_session_and_reruns_only_track(tr
 
     plain = unslid()
     text = pipeline.track_session(tracked, quiet=True,
-                                  overrides=["subject.hand_skin_offset_mm=auto"])
+                                  overrides=[*mode, "subject.hand_skin_offset_mm=auto"])
     assert "segmented" not in text and "triangulated" not in text
     est = json.loads((out / "skin_offset.json").read_text())
     assert est["offset_mm"] in est["offsets_mm"] and est["frames"] > 10
     assert est["sampled_every"] == 4 and len(est["mean_similarity"]) == len(est["offsets_mm"])
+    assert est["frames"] <= -(-96 // 4)
     assert f"hand skin offset {est['offset_mm']:g} mm (estimated)" in text
     after = read_csv_trajectory(out / "trajectory.csv")
     # where neither run slid the hand near full reach, the hand centre is put back towards the
@@ -183,7 +189,8 @@ def test_skin_offset_auto_is_estimated_once_per_session_and_reruns_only_track(tr
     if est["offset_mm"] > 0:
         assert moved.max() <= est["offset_mm"] + 1e-3 and np.median(moved) > 0.2
     # back to a fixed offset: the estimate's file goes, it no longer describes the trajectory
-    text = pipeline.track_session(tracked, quiet=True, overrides=["subject.hand_skin_offset_mm=0"])
+    text = pipeline.track_session(tracked, quiet=True,
+                                  overrides=[*mode, "subject.hand_skin_offset_mm=0"])
     assert not (out / "skin_offset.json").exists() and "hand skin offset" not in text
     again = read_csv_trajectory(out / "trajectory.csv")
     np.testing.assert_array_equal(again.hand_mm, before.hand_mm)
