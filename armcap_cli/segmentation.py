@@ -1021,10 +1021,13 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         di, dj = -1, -1
     hand_blobs, on_face = own_blobs, False
     if min(di, dj) < 0 and seg.hand_on_face and seg.body_template \
-            and np.all(np.isfinite(head_mm)):
+            and (settled or np.all(np.isfinite(head_mm))):
         # The face lies at the last agreed head once it is settled; before that at the last
         # head found, as for the arm test (measured at full resolution, its views checked):
         # this frame's pair of faces merged with the hand is off (hard 1618's by 237-265 mm).
+        # Settled, it is looked for in a frame that found no face too: the hand may hide most
+        # of it (hard 1709 at 4, frames 38-48: 13-45 % of the face seen, no face-shaped pair,
+        # and the one blob of hand and face twice the hand's usual area).
         off_face = blobs_off_the_face(blobs, frames_bgr, state.agreed_head_mm if settled
                                       else arm_head, state.body_templates, rig, seg, subject,
                                       state.face_shapes)

@@ -2477,3 +2477,54 @@ def test_the_last_agreed_head_lends_its_depth_to_the_face_hidden_the_least(setti
         # away from the sleeve by 4 mm (the old code: the same, and 6 mm too near).
         assert abs(res.head_mm[2] - head[2]) < 2.0, (k, res.head_mm - head)
         assert np.linalg.norm(res.head_mm - head) < 6.0, (k, res.head_mm - head)
+
+
+def test_a_settled_head_lets_a_frame_that_finds_no_face_look_for_the_hand_on_it(
+        settings, rig, monkeypatch) -> None:
+    # Hard 1709 at 4, frames 38-48: the hand hides most of the face in both views, no pair of
+    # blobs is face-shaped, and the one blob of hand and face's rest is refused as a hand. Once
+    # the head is settled the face lies at the last agreed head: taken out there, it leaves the
+    # hand. (Here the faces are hidden from `_choose_head` in the last frames.)
+    head = np.array([0.0, -150.0, 1800.0])
+    on_face = head + np.array([22.0, 18.0, -120.0])
+
+    def hand(k):   # apart from the face, then on it (the face found there, then not)
+        return head + [250.0, -250.0, -150.0] if k < 12 else on_face
+
+    frame = [-1]
+    real_frame, real_head = segmentation.segment_frame, segmentation._choose_head
+
+    def counted(k, *args, **kwargs):
+        frame[0] = k
+        return real_frame(k, *args, **kwargs)
+
+    def no_face_late(blobs, *args, **kwargs):
+        if frame[0] >= 16:
+            return -1, -1, np.full(3, np.nan)
+        return real_head(blobs, *args, **kwargs)
+
+    monkeypatch.setattr(segmentation, "segment_frame", counted)
+    monkeypatch.setattr(segmentation, "_choose_head", no_face_late)
+
+    def brighter_hand(k, images):   # a brighter skin than the face's: the template sees it
+        import cv2
+
+        for c, cam in enumerate(segmentation.CAMERAS):   # a face larger than the hand
+            camera = rig.camera(cam)
+            u, v = camera.project(head[None])[0]
+            cv2.ellipse(images[c], (int(round(u)), int(round(v))),
+                        _seen_px(camera, head, 60.0), 0, 0, 360, SKIN_BGR, -1)
+        if k >= 12:
+            for c, cam in enumerate(segmentation.CAMERAS):
+                u, v = rig.camera(cam).project(on_face[None])[0]
+                cv2.ellipse(images[c], (int(round(u)), int(round(v))), (18, 18), 0, 0, 360,
+                            tuple(1.3 * np.array(SKIN_BGR)), -1)
+
+    results, state = _segment_person(rig, settings, head, hand, 20, brighter_hand)
+    assert all(min(v.head_blob for v in results[k].views) >= 0 for k in range(12))
+    assert state.agreed_frame == 15      # agreed while it was found: settled when it is not
+    # The one blob of face and hand is twice the hand's usual area, refused as a hand; without
+    # a face found no hand was looked for on it (none in frames 16-19), now it is taken out.
+    for k in range(16, 20):
+        assert min(v.hand_blob for v in results[k].views) >= 0, k
+        assert np.linalg.norm(results[k].hand_mm - on_face) < 12.0, (k, results[k].hand_mm)
