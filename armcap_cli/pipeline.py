@@ -363,7 +363,7 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Se
             yield (frame, frame / s.fps, points.head_mm[i], points.hand_mm[i],
                    {c: silhouettes.mask(frame, c) for c in cams}, grey)
 
-    subject, offset_line = s.subject, ""
+    subject, offset_line, estimate = s.subject, "", None
     if subject.hand_skin_offset_mm == "auto":
         from armcap_cli import skin_offset
 
@@ -418,7 +418,7 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Se
     except BaseException:
         curves.abort()
         raise
-    if offset_line:
+    if estimate is not None:
         outputs.write_text(out_dir / "skin_offset.json", json.dumps({
             "offset_mm": estimate.offset_mm, "offsets_mm": list(estimate.offsets_mm),
             "mean_similarity": [round(m, 6) if np.isfinite(m) else None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -201,7 +202,6 @@ def test_hand_from_skin_is_exact_along_the_shoulder_skin_line(rng, settings, off
     # The skin's centre M lies `offset` beyond the hand centre H along the forearm. The estimate
     # is H exactly along S-M (what sets the circle's radius) and off it only across the line,
     # by offset * sin(beta).
-    import dataclasses
     subject = dataclasses.replace(settings.subject, hand_skin_offset_mm=offset)
     S0 = np.array([150.0, 60.0, 1750.0])
     angles = _random_table1_angles(rng, 200)
@@ -220,7 +220,6 @@ def test_hand_from_skin_is_exact_along_the_shoulder_skin_line(rng, settings, off
 
 
 def test_hand_from_skin_without_offset_and_beyond_reach(settings):
-    import dataclasses
     S0 = np.array([0.0, 0.0, 1800.0])
     M = S0 + np.array([300.0, 400.0, -200.0])
     none = dataclasses.replace(settings.subject, hand_skin_offset_mm=0.0)
@@ -242,7 +241,6 @@ def test_hand_from_skin_without_offset_and_beyond_reach(settings):
 def test_hand_from_skin_with_an_upper_arm_longer_than_the_forearm(rng, settings):
     # Then a folded arm's forearm points back towards the shoulder (cos(beta) < 0): the hand
     # centre lies beyond the skin's centre, still exactly on the line.
-    import dataclasses
     subject = dataclasses.replace(settings.subject, upper_arm_mm=420.0, forearm_mm=250.0,
                                   hand_skin_offset_mm=10.0)
     S0 = np.array([150.0, 60.0, 1750.0])
