@@ -178,6 +178,27 @@ def arm_samples(shoulder_mm: np.ndarray, elbows_mm: np.ndarray, hand_mm: np.ndar
     return np.concatenate([upper, fore], axis=1)
 
 
+# A loose sleeve hangs from the shoulder seam, most at the elbow, and its cuff rests on the wrist:
+# the fraction of the sag at the shoulder, the elbow and the hand, linear in between.
+SAG_PROFILE = (0.3, 1.0, 0.5)
+DOWN = np.array([0.0, 1.0, 0.0])   # camera +y: down for the frontoparallel subject
+
+
+def sleeve_samples(shoulder_mm: np.ndarray, elbows_mm: np.ndarray, hand_mm: np.ndarray,
+                   n_per_segment: int, sag_mm: float) -> np.ndarray:
+    """`arm_samples` moved down (`DOWN`) by a sleeve that hangs `sag_mm` below the elbow
+    (`SAG_PROFILE` along the arm): where the middle of the arm's silhouette is, (A, 2n, 3)."""
+    if isinstance(sag_mm, str):
+        raise ValueError(f"sleeve_sag_mm {sag_mm!r} must be resolved to a length first")
+    pts = arm_samples(shoulder_mm, elbows_mm, hand_mm, n_per_segment)
+    if sag_mm == 0:
+        return pts
+    t = (np.arange(n_per_segment) + 0.5) / n_per_segment
+    s, e, h = SAG_PROFILE
+    profile = np.concatenate([s + t * (e - s), e + t * (h - e)])
+    return pts + sag_mm * profile[:, None] * DOWN
+
+
 def inside_cylinder(points_mm: np.ndarray, centre_mm: np.ndarray, radii_mm: tuple[float, float],
                     height_mm: float) -> np.ndarray:
     """Which points (..., 3) lie inside an elliptic cylinder with a vertical (camera y) axis."""

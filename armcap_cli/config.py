@@ -64,6 +64,7 @@ class Subject:
     head: Cylinder = _spec("a mapping")
     hand_skin_offset_mm: float | Literal["auto"] = _spec("a length in mm in [0, 50], or auto",
                                                          0.0, 50.0)
+    sleeve_sag_mm: float | Literal["auto"] = _spec("a length in mm in [0, 50], or auto", 0.0, 50.0)
 
 
 @dataclass(frozen=True)

@@ -69,9 +69,12 @@ def run_info(session_path: Path, *, config_file: Path | None = None,
                      f" ({path.name})")
     lines.append(f"ground truth: {'yes' if session.ground_truth_csv.exists() else 'no'}")
     sub = s.subject
-    offset = sub.hand_skin_offset_mm
+
+    def mm(v):
+        return v if isinstance(v, str) else f"{v:g} mm"
     lines.append(f"subject:      upper arm {sub.upper_arm_mm:g} mm, forearm {sub.forearm_mm:g} mm,"
-                 f" hand skin offset {offset if isinstance(offset, str) else f'{offset:g} mm'}")
+                 f" hand skin offset {mm(sub.hand_skin_offset_mm)}, sleeve sag "
+                 f"{mm(sub.sleeve_sag_mm)}")
     return "\n".join(lines)
 
 
@@ -338,7 +341,7 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Se
 
     import numpy as np
 
-    from armcap_cli import tracking, triangulation
+    from armcap_cli import clothes_fit, tracking, triangulation
     from armcap_cli.rig import read_rig
     from armcap_cli.silhouettes import SilhouetteReader
     from armcap_cli.similarity_store import SimilarityWriter
@@ -363,20 +366,20 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Se
             yield (frame, frame / s.fps, points.head_mm[i], points.hand_mm[i],
                    {c: silhouettes.mask(frame, c) for c in cams}, grey)
 
-    subject, offset_line, estimate = s.subject, "", None
-    if subject.hand_skin_offset_mm == "auto":
-        from armcap_cli import skin_offset
-
-        sample = [skin_offset.frame_scores(frame, t, head, hand, masks, rig, subject, s.track,
-                                           grey=grey)
+    subject, estimates = s.subject, []
+    for setting in clothes_fit.GRID_MM:   # the sag first, then the skin offset with it
+        if getattr(subject, setting) != "auto":
+            continue
+        trial = replace(subject, **{k: 0.0 for k in clothes_fit.GRID_MM    # not yet found
+                                    if getattr(subject, k) == "auto"})
+        sample = [clothes_fit.frame_scores(setting, frame, t, head, hand, masks, rig, trial,
+                                           s.track, grey=grey)
                   for frame, t, head, hand, masks, grey in progress(
-                      observations(skin_offset.SAMPLE_EVERY),
-                      total=-(-len(points) // skin_offset.SAMPLE_EVERY), desc="skin offset",
-                      quiet=quiet)]
-        estimate = skin_offset.choose(np.array(sample))
-        subject = replace(subject, hand_skin_offset_mm=estimate.offset_mm)
-        offset_line = f", hand skin offset {estimate.offset_mm:g} mm " + (
-            "(estimated)" if estimate.frames else "(no sampled frame posed at every offset)")
+                      observations(clothes_fit.SAMPLE_EVERY),
+                      total=-(-len(points) // clothes_fit.SAMPLE_EVERY),
+                      desc=setting.removesuffix("_mm").replace("_", " "), quiet=quiet)]
+        estimates.append(clothes_fit.choose(setting, np.array(sample)))
+        subject = replace(subject, **{setting: estimates[-1].value_mm})
 
     def causal():
         history = tracking.History()
@@ -418,31 +421,61 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Se
     except BaseException:
         curves.abort()
         raise
-    if estimate is not None:
-        outputs.write_text(out_dir / "skin_offset.json", json.dumps({
-            "offset_mm": estimate.offset_mm, "offsets_mm": list(estimate.offsets_mm),
-            "mean_similarity": [round(m, 6) if np.isfinite(m) else None
-                                for m in estimate.mean_similarity],
-            "frames": estimate.frames, "sampled_every": skin_offset.SAMPLE_EVERY}, indent=1))
-    else:
-        (out_dir / "skin_offset.json").unlink(missing_ok=True)   # an earlier auto run's
+    for setting, (name, _) in clothes_fit.ARTEFACT.items():
+        est = next((e for e in estimates if e.setting == setting), None)
+        if est is not None:
+            outputs.write_text(out_dir / name, json.dumps(clothes_fit.as_json(est), indent=1))
+        else:
+            (out_dir / name).unlink(missing_ok=True)   # an earlier auto run's
+    estimated = "".join(
+        f", {e.setting.removesuffix('_mm').replace('_', ' ')} {e.value_mm:g} mm " +
+        ("(estimated)" if e.frames else "(no sampled frame posed at every value)")
+        for e in sorted(estimates, key=lambda e: e.setting))
     n = len(points)
     rms = "n/a" if rig.rms_px != rig.rms_px else f"{rig.rms_px:.3f} px"
     return (f"tracked: {counts[tracking.OK]} of {n} frames ok, commonest failure "
-            f"{_commonest(dict(counts), tracking.OK)}, calibration RMS {rms}{offset_line} -> "
+            f"{_commonest(dict(counts), tracking.OK)}, calibration RMS {rms}{estimated} -> "
             f"{out_dir / 'trajectory.csv'}")
 
 
+# Subject settings that only the tracker reads (what the clothes do to the images).
+CLOTHES_SETTINGS = ("subject.hand_skin_offset_mm", "subject.sleeve_sag_mm")
+
+
 def _track_key_settings(resolved: config_mod.ResolvedConfig) -> dict:
-    """The settings the track stage depends on. The hand's skin offset is hashed as read (8 and
-    8.0 alike) and left out at 0, the paper's hand: outputs tracked before it existed stay
+    """The settings the track stage depends on. The clothes' settings are hashed as read (8 and
+    8.0 alike) and left out at 0, the paper's arm: outputs tracked before they existed stay
     fresh."""
-    out = resolved.section("fps", "subject", "triangulate", "track",
-                           without=("subject.hand_skin_offset_mm",))
-    offset = resolved.settings.subject.hand_skin_offset_mm
-    if offset != 0:
-        out["subject"]["hand_skin_offset_mm"] = offset
+    out = resolved.section("fps", "subject", "triangulate", "track", without=CLOTHES_SETTINGS)
+    for key in CLOTHES_SETTINGS:
+        name = key.removeprefix("subject.")
+        value = getattr(resolved.settings.subject, name)
+        if value != 0:
+            out["subject"][name] = value
     return out
+
+
+def _tracked_subject(out_dir: Path, subject: config_mod.Subject) -> config_mod.Subject:
+    """The subject as the tracker used it: an `auto` clothes setting read back from the
+    estimate it wrote (`clothes_fit.ARTEFACT`)."""
+    import json
+    from dataclasses import replace
+
+    from armcap_cli.clothes_fit import ARTEFACT
+    from armcap_cli.errors import StageError
+
+    for setting, (name, word) in ARTEFACT.items():
+        if getattr(subject, setting) != "auto":
+            continue
+        path = out_dir / name
+        try:
+            value = float(json.loads(path.read_text(encoding="utf-8"))[f"{word}_mm"])
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise StageError(f"{path}: cannot read the estimated subject.{setting} "
+                             f"({type(e).__name__}: {e}); run `armcap track` with it auto "
+                             "first") from e
+        subject = replace(subject, **{setting: value})
+    return subject
 
 
 def _stage(out_dir: Path, name: str, key: str, artefacts: list[Path], force: bool, run) -> str:
@@ -479,7 +512,7 @@ def track_session(session_path: Path, *, out: Path | None = None, force: bool = 
     seg = out_dir / "segment"
     key = manifest.stage_key([session.frames_dir, root / "background", calibration_yaml],
                              resolved.section("segment", "subject", "track.limits",
-                                              without=("subject.hand_skin_offset_mm",)),
+                                              without=CLOTHES_SETTINGS),
                              root=root)
     lines.append(_stage(out_dir, "segment", key, [seg / "blobs.csv", seg / "silhouettes.bin"],
                         force, lambda: run_segment(session.root, **kw)))
@@ -491,9 +524,10 @@ def track_session(session_path: Path, *, out: Path | None = None, force: bool = 
                               calibration_yaml] +
                              ([session.frames_dir] if uses_photo(resolved.settings.track) else []),
                              _track_key_settings(resolved), root=root)
-    auto = resolved.settings.subject.hand_skin_offset_mm == "auto"
-    track_line = _stage(out_dir, "track", key, [out_dir / "trajectory.csv"] +
-                        ([out_dir / "skin_offset.json"] if auto else []), force,
+    from armcap_cli.clothes_fit import ARTEFACT
+    estimated = [out_dir / name for setting, (name, _) in ARTEFACT.items()
+                 if getattr(resolved.settings.subject, setting) == "auto"]
+    track_line = _stage(out_dir, "track", key, [out_dir / "trajectory.csv", *estimated], force,
                         lambda: _track_stage(out_dir, resolved, session, quiet=quiet))
     write_config_used(out_dir, resolved)
     lines.append(track_line or f"tracked: up to date -> {out_dir / 'trajectory.csv'}")
@@ -713,7 +747,7 @@ def run_plot(session_path: Path, *, frames: Iterable[int] | None = None,
     alpha_rad = np.radians(alpha_deg)
     silhouettes = SilhouetteReader(out_dir / "segment" / "silhouettes.bin")
     frames_source = frame_source(session) if plots.tracking.uses_photo(s.track) else None
-    sub, widths = s.subject, tuple(widths_px)
+    sub, widths = _tracked_subject(out_dir, s.subject), tuple(widths_px)
     lengths = dict(upper_arm_mm=sub.upper_arm_mm, forearm_mm=sub.forearm_mm)
     truth_rows = {} if truth is None else {int(f): i for i, f in enumerate(truth.frame)}
     for f in frames:

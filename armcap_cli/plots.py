@@ -70,7 +70,8 @@ def similarity_curves(shoulder_mm: np.ndarray, hand_mm: np.ndarray, alpha_rad: n
     values = tracking.match_values_by_camera(silhouettes, np.asarray(hand_mm, float), rig,
                                              settings)
     return {w: tracking.pose_scores(shoulder_mm, elbows, hand_mm, values, rig,
-                                    replace(settings, arm_width_px=w), grey)
+                                    replace(settings, arm_width_px=w), grey,
+                                    sag_mm=subject.sleeve_sag_mm)
             for w in widths_px}
 
 

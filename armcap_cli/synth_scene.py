@@ -227,9 +227,9 @@ def subject_model(b: BodyModel, head_point_body: np.ndarray) -> Subject:
                    tuple(float(v) for v in b.shoulder_left - head_point_body),
                    cyl(b.torso_centre, b.torso_radii, b.torso_height),
                    cyl(b.head_centre, b.head_radii, b.head_height),
-                   # Not a body measurement but where the images put the hand's skin: not
-                   # written to session.yaml, the tracker's default stands.
-                   hand_skin_offset_mm=0.0)
+                   # Not body measurements but what the clothes do to the images: not
+                   # written to session.yaml, the tracker's defaults stand.
+                   hand_skin_offset_mm=0.0, sleeve_sag_mm=0.0)
 
 
 _SHIRT_COLOURS = np.array([[90, 50, 30], [40, 80, 30], [110, 110, 110], [40, 40, 120],

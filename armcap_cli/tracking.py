@@ -13,7 +13,6 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from armcap_cli import body, geometry, photo_consistency
-from armcap_cli.body import arm_samples
 from armcap_cli.config import Subject, TrackSettings
 from armcap_cli.rig import CAMERAS, StereoRig
 
@@ -567,18 +566,22 @@ def _circle_candidates(frame: int, time_s: float, head: np.ndarray, shoulder: np
         return failed(NO_LEGAL_POSE, "no alpha passes the kinematic and collision constraints",
                       reason, circle)
     score = no_score.copy()
-    score[legal] = pose_scores(shoulder, elbows[legal], hand, match_values, rig, settings, grey)
+    score[legal] = pose_scores(shoulder, elbows[legal], hand, match_values, rig, settings, grey,
+                               sag_mm=subject.sleeve_sag_mm)
     return Candidates(frame, time_s, OK, "stretched" if circle.stretched else "", head, shoulder,
                       hand, circle, alphas, reason, score)
 
 
 def pose_scores(shoulder_mm: np.ndarray, elbows_mm: np.ndarray, hand_mm: np.ndarray,
                 match_values: dict[str, np.ndarray], rig: StereoRig, settings: TrackSettings,
-                grey: dict[str, np.ndarray] | None = None) -> np.ndarray:
-    """The objective of each candidate elbow (A,): equation 13 averaged over the matched cameras,
-    plus `track.photo_weight` times the stereo correlation of the arm's front surface when the
+                grey: dict[str, np.ndarray] | None = None, *, sag_mm: float = 0.0
+                ) -> np.ndarray:
+    """The objective of each candidate elbow (A,): equation 13 averaged over the matched cameras
+    (at the middle of a sleeve that hangs `sag_mm` low: `body.sleeve_samples`), plus
+    `track.photo_weight` times the stereo correlation of the arm's front surface when the
     frame's grey images are given (`uses_photo`)."""
-    samples = arm_samples(shoulder_mm, elbows_mm, hand_mm, settings.samples_per_segment)
+    samples = body.sleeve_samples(shoulder_mm, elbows_mm, hand_mm, settings.samples_per_segment,
+                                  sag_mm)
     total = np.zeros(len(samples))
     for cam, values in match_values.items():
         total += silhouette_similarity(rig.camera(cam).project(samples), values,

@@ -386,3 +386,22 @@ def test_angle_between_is_accurate(angle):
     b = math.cos(angle) * a + math.sin(angle) * perp
     assert body.angle_between(a, b) == pytest.approx(angle, rel=1e-9)
     assert body.angle_between(b, a) == pytest.approx(angle, rel=1e-9)
+
+
+def test_a_sleeve_hangs_down_most_at_the_elbow():
+    S = np.array([0.0, 0.0, 1000.0])
+    E = np.array([[300.0, 0.0, 1000.0], [0.0, 300.0, 1000.0]])   # out sideways, hanging down
+    H = np.array([300.0, -350.0, 1000.0])
+    bone = body.arm_samples(S, E, H, 50)
+    np.testing.assert_array_equal(body.sleeve_samples(S, E, H, 50, 0.0), bone)
+    moved = body.sleeve_samples(S, E, H, 50, 10.0) - bone
+    # straight down in the camera frame (+y, the frontoparallel body's -Z), whatever the pose
+    assert np.all(moved[..., [0, 2]] == 0.0) and np.all(moved[..., 1] > 0.0)
+    # 0.3 of the sag at the shoulder, all of it at the elbow, half at the hand
+    assert moved[0, 0, 1] == pytest.approx(3.0, abs=0.1)
+    assert moved[0, 49, 1] == pytest.approx(10.0, abs=0.1)
+    assert moved[0, 50, 1] == pytest.approx(10.0, abs=0.1)
+    assert moved[0, 99, 1] == pytest.approx(5.0, abs=0.1)
+    assert np.all(np.diff(moved[0, :50, 1]) > 0) and np.all(np.diff(moved[0, 50:, 1]) < 0)
+    with pytest.raises(ValueError, match="sleeve_sag_mm 'auto' must be resolved"):
+        body.sleeve_samples(S, E, H, 50, "auto")

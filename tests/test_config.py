@@ -215,6 +215,10 @@ def test_unknown_key_below_a_leaf_is_blamed_on_its_layer():
      "subject.hand_skin_offset_mm must be a length in mm in [0, 50], or auto, got 51"),
     ("subject:\n  hand_skin_offset_mm: estimate\n",
      "subject.hand_skin_offset_mm must be a length in mm in [0, 50], or auto, got 'estimate'"),
+    ("subject:\n  sleeve_sag_mm: -1\n",
+     "subject.sleeve_sag_mm must be a length in mm in [0, 50], or auto, got -1"),
+    ("subject:\n  sleeve_sag_mm: [auto]\n",
+     "subject.sleeve_sag_mm must be a length in mm in [0, 50], or auto, got [auto]"),
     ("segment:\n  downsample: 0\n", "segment.downsample must be a whole number in [1, 64], got 0"),
     ("segment:\n  downsample: 65\n",
      "segment.downsample must be a whole number in [1, 64], got 65"),
@@ -354,14 +358,19 @@ def test_a_stage_key_can_hash_one_part_of_a_section():
     assert flexed != base
 
 
+CLOTHES = ["hand_skin_offset_mm", "sleeve_sag_mm"]
+
+
+@pytest.mark.parametrize("name", CLOTHES)
 @pytest.mark.parametrize(("text", "value"), [("8", 8.0), ("0", 0.0), ("auto", "auto")])
-def test_hand_skin_offset_is_a_length_or_auto(text, value):
-    got = config_mod.load_config(overrides=[f"subject.hand_skin_offset_mm={text}"])
-    assert got.settings.subject.hand_skin_offset_mm == value
-    assert type(got.settings.subject.hand_skin_offset_mm) is type(value)
+def test_the_clothes_settings_are_a_length_or_auto(name, text, value):
+    got = getattr(config_mod.load_config(overrides=[f"subject.{name}={text}"]).settings.subject,
+                  name)
+    assert got == value and type(got) is type(value)
 
 
-def test_the_track_stage_key_leaves_a_zero_skin_offset_out_and_reads_the_rest():
+@pytest.mark.parametrize("name", CLOTHES)
+def test_the_track_stage_key_leaves_a_zero_clothes_setting_out_and_reads_the_rest(name):
     # Outputs tracked before the setting existed stay fresh at its default 0; 8 and 8.0 are one
     # setting, not two.
     from armcap_cli import pipeline
@@ -369,8 +378,8 @@ def test_the_track_stage_key_leaves_a_zero_skin_offset_out_and_reads_the_rest():
     def key(*overrides):
         return pipeline._track_key_settings(config_mod.load_config(overrides=overrides))
 
-    assert "hand_skin_offset_mm" not in key()["subject"]
-    assert key() == key("subject.hand_skin_offset_mm=0.0")
-    assert key("subject.hand_skin_offset_mm=8") == key("subject.hand_skin_offset_mm=8.0")
-    assert key("subject.hand_skin_offset_mm=8")["subject"]["hand_skin_offset_mm"] == 8.0
-    assert key("subject.hand_skin_offset_mm=auto") != key()
+    assert not set(CLOTHES) & set(key()["subject"])
+    assert key() == key(f"subject.{name}=0.0")
+    assert key(f"subject.{name}=8") == key(f"subject.{name}=8.0")
+    assert key(f"subject.{name}=8")["subject"][name] == 8.0
+    assert key(f"subject.{name}=auto") != key() != key(f"subject.{name}=8")

@@ -168,7 +168,7 @@ def test_acceleration_limit_uses_the_constant_velocity_prediction() -> None:
 
 def _draw_arm(rig: StereoRig, camera: str, S, E, H, n: int = 400) -> np.ndarray:
     sil = np.zeros((480, 640), np.uint8)
-    pts = rig.camera(camera).project(tracking.arm_samples(S, E[None], H, n)[0])
+    pts = rig.camera(camera).project(body.arm_samples(S, E[None], H, n)[0])
     for p in np.rint(pts).astype(int):
         if 0 <= p[0] < 640 and 0 <= p[1] < 480:
             sil[p[1], p[0]] = 1
@@ -183,7 +183,7 @@ def test_own_synthesis_scores_one_at_its_alpha_and_less_elsewhere(rig: StereoRig
     elbows = tracking.circle_points(circle, alphas)
     sil = _draw_arm(rig, "left", SHOULDER, E, H)
     values = tracking.silhouette_values(sil, body_value=0.5, soft_radius_px=0)
-    px = rig.camera("left").project(tracking.arm_samples(SHOULDER, elbows, H, 40))
+    px = rig.camera("left").project(body.arm_samples(SHOULDER, elbows, H, 40))
     score = tracking.silhouette_similarity(px, values, width_px=1)
     k0 = int(np.argmin(np.abs(alphas - true_alpha)))
     assert score[k0] == pytest.approx(1.0)
@@ -198,7 +198,7 @@ def test_wider_arm_sharpens_but_keeps_the_peak(rig: StereoRig) -> None:
     alphas = true_alpha + np.radians(np.arange(-90, 91, 2.0))
     sil = cv2.dilate(_draw_arm(rig, "right", SHOULDER, E, H), np.ones((9, 9), np.uint8))
     values = tracking.silhouette_values(sil, body_value=0.5, soft_radius_px=0)
-    px = rig.camera("right").project(tracking.arm_samples(
+    px = rig.camera("right").project(body.arm_samples(
         SHOULDER, tracking.circle_points(circle, alphas), H, 40))
     peaks = []
     for width in (1, 3, 5):
