@@ -39,7 +39,7 @@ def hand_from_skin(shoulder_mm: np.ndarray, skin_mm: np.ndarray, subject: Subjec
         The shoulder centre and the skin's centre of mass (NaN where not found), mm.
     subject : Subject
         With a number for `hand_skin_offset_mm` (`auto` is resolved per session first:
-        `skin_offset`).
+        `clothes_fit`).
 
     Returns
     -------

@@ -21,7 +21,7 @@ subject:                         # body model, camera axes (x right, y down, z f
     radii_mm: [80, 95]
     height_mm: 230
   hand_skin_offset_mm: 0         # mm: the hand's visible skin has its centre this far beyond the hand centre along the forearm (a sleeve over the hand's near end); the tracker puts the hand centre back by it. 0: the paper (the skin's centre is the hand); auto: the offset (0-12 mm) whose poses match a sample of the session's frames best (see README: it helps loose sleeves, costs close ones)
-  sleeve_sag_mm: 0               # mm: a loose sleeve hangs this far below the elbow (0.3 of it at the shoulder, half at the wrist), so the arm silhouette's middle is that much lower than the arm; the tracker matches it there. 0: the paper (the silhouette is the arm); auto: the sag (0-20 mm) whose poses match a sample of the session's frames best, found before an auto skin offset
+  sleeve_sag_mm: auto            # mm: a loose sleeve hangs this far below the elbow (0.3 of it at the shoulder, half at the wrist), so the arm silhouette's middle is that much lower than the arm; the tracker matches it there. auto: the sag (0-20 mm) whose poses match a sample of the session's frames best, found before an auto skin offset (README: 'A loose sleeve hangs'); 0: the paper (the silhouette is the arm)
 
 calibration:
   min_views: 8                   # fewer usable stereo pairs than this is an error

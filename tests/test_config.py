@@ -371,15 +371,19 @@ def test_the_clothes_settings_are_a_length_or_auto(name, text, value):
 
 @pytest.mark.parametrize("name", CLOTHES)
 def test_the_track_stage_key_leaves_a_zero_clothes_setting_out_and_reads_the_rest(name):
-    # Outputs tracked before the setting existed stay fresh at its default 0; 8 and 8.0 are one
-    # setting, not two.
+    # Outputs tracked before the setting existed stay fresh at 0; 8 and 8.0 are one setting,
+    # not two. The default sag is auto: it is in the key.
     from armcap_cli import pipeline
 
     def key(*overrides):
-        return pipeline._track_key_settings(config_mod.load_config(overrides=overrides))
+        paper = [f"subject.{n}=0" for n in CLOTHES]
+        return pipeline._track_key_settings(config_mod.load_config(overrides=[*paper,
+                                                                              *overrides]))
 
     assert not set(CLOTHES) & set(key()["subject"])
     assert key() == key(f"subject.{name}=0.0")
     assert key(f"subject.{name}=8") == key(f"subject.{name}=8.0")
     assert key(f"subject.{name}=8")["subject"][name] == 8.0
     assert key(f"subject.{name}=auto") != key() != key(f"subject.{name}=8")
+    default = pipeline._track_key_settings(config_mod.load_config())["subject"]
+    assert default["sleeve_sag_mm"] == "auto" and "hand_skin_offset_mm" not in default

@@ -73,18 +73,19 @@ def test_width_1_curve_is_the_trackers_stored_curve(rig: StereoRig, settings, ph
     noise = np.random.default_rng(5).normal(120.0, 40.0, (2, 480, 640)).astype(np.float32)
     grey = {"left": cv2.blur(noise[0], (5, 5)), "right": cv2.blur(noise[1], (5, 5))}
     track = dataclasses.replace(settings.track, photo_weight=photo_weight)
-    result, curve, _ = tracking.track_frame(1, 0.0, j[0], j[3], masks, rig, settings.subject,
+    subject = dataclasses.replace(settings.subject, sleeve_sag_mm=8.0)   # scored with it too
+    result, curve, _ = tracking.track_frame(1, 0.0, j[0], j[3], masks, rig, subject,
                                             track, tracking.History(), grey=grey)
     alphas = tracking.alpha_grid(track.alpha_step_rad)
     # The plots take the trajectory's hand: the hand centre the tracker put back from the skin.
     hand = result.hand_mm
-    curves = plots.similarity_curves(j[1], hand, alphas, masks, rig, settings.subject,
-                                     track, (1, 3, 5), grey)
+    curves = plots.similarity_curves(j[1], hand, alphas, masks, rig, subject, track, (1, 3, 5),
+                                     grey)
     scored = np.isfinite(curve.similarity)
     assert scored.sum() > 20
     assert np.allclose(curves[1][scored], curve.similarity[scored], atol=1e-5)
-    silhouette_only = plots.similarity_curves(j[1], hand, alphas, masks, rig, settings.subject,
-                                              track, (1,))[1]
+    silhouette_only = plots.similarity_curves(j[1], hand, alphas, masks, rig, subject, track,
+                                              (1,))[1]
     assert np.allclose(silhouette_only, curves[1]) == (photo_weight == 0)
     if photo_weight:
         return

@@ -200,33 +200,39 @@ def test_skin_offset_auto_is_estimated_once_per_session_and_reruns_only_track(tr
 def test_sleeve_sag_auto_is_found_before_an_auto_skin_offset_and_recorded(tracked: Path) -> None:
     out = tracked / "armcap"
     before = read_csv_trajectory(out / "trajectory.csv")
-    both = ["subject.sleeve_sag_mm=auto", "subject.hand_skin_offset_mm=auto"]
-    text = pipeline.track_session(tracked, quiet=True, overrides=both)
-    assert "segmented" not in text and "triangulated" not in text
+    # the default: the sag is estimated
     sag = json.loads((out / "sleeve_sag.json").read_text())
-    offset = json.loads((out / "skin_offset.json").read_text())
     assert sag["sags_mm"] == [0, 4, 8, 12, 16, 20] and sag["sag_mm"] in sag["sags_mm"]
-    assert offset["offset_mm"] in offset["offsets_mm"]
-    for est in (sag, offset):
-        assert 10 < est["frames"] <= 24 and est["sampled_every"] == 4
-        assert len(est["mean_similarity"]) == len(est[next(k for k in est if k.endswith("s_mm"))])
+    assert not (out / "skin_offset.json").exists()
     # s1's sleeves are drawn without a sag (the sample is of the easy kind): the best mean is
     # near 0, and falls off past it
     means = sag["mean_similarity"]
     assert sag["sag_mm"] <= 4 and means[-1] < max(means) - 0.01
+    text = pipeline.track_session(tracked, quiet=True,
+                                  overrides=["subject.hand_skin_offset_mm=auto"])
+    assert "segmented" not in text and "triangulated" not in text
+    assert json.loads((out / "sleeve_sag.json").read_text()) == sag
+    offset = json.loads((out / "skin_offset.json").read_text())
+    assert offset["offset_mm"] in offset["offsets_mm"]
+    for est, values in ((sag, "sags_mm"), (offset, "offsets_mm")):
+        assert 10 < est["frames"] <= 24 and est["sampled_every"] == 4
+        assert len(est["mean_similarity"]) == len(est[values])
     assert (f"hand skin offset {offset['offset_mm']:g} mm (estimated), sleeve sag "
             f"{sag['sag_mm']:g} mm (estimated)") in text
     # the plots score the way the tracker did: with the estimated sag read back
-    figures = pipeline.run_plot(tracked, frames=[40], widths_px=(1,), overrides=both)
+    figures = pipeline.run_plot(tracked, frames=[40], widths_px=(1,))
     assert "similarity_0040.png" in figures
     (out / "sleeve_sag.json").unlink()
-    with pytest.raises(StageError, match="sleeve_sag.json: cannot read the estimated subject.sleeve_sag_mm"):
-        pipeline.run_plot(tracked, frames=[40], widths_px=(1,), overrides=both)
-    # a missing estimate makes the track stage stale; back at 0 the estimates' files go and
-    # the trajectory is the paper's again
-    assert "up to date" not in pipeline.track_session(tracked, quiet=True, overrides=both)
-    text = pipeline.track_session(tracked, quiet=True)
-    assert not (out / "sleeve_sag.json").exists() and not (out / "skin_offset.json").exists()
-    assert "sleeve sag" not in text
+    with pytest.raises(StageError, match="sleeve_sag.json: cannot read the estimated "
+                                         "subject.sleeve_sag_mm"):
+        pipeline.run_plot(tracked, frames=[40], widths_px=(1,))
+    # a missing estimate makes the track stage stale
+    assert "up to date" not in pipeline.track_session(tracked, quiet=True)
+    assert (out / "sleeve_sag.json").exists()
+    # at the paper's 0 the estimates' files go, and at the sag estimated the trajectory is the
+    # default's
+    text = pipeline.track_session(tracked, quiet=True, overrides=[
+        f"subject.sleeve_sag_mm={sag['sag_mm']}"])
+    assert not (out / "sleeve_sag.json").exists() and "sleeve sag" not in text
     np.testing.assert_array_equal(read_csv_trajectory(out / "trajectory.csv").elbow_mm,
                                   before.elbow_mm)

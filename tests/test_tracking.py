@@ -15,7 +15,7 @@ from armcap_cli.rig import StereoRig
 SETTINGS = config.load_config().settings
 # Our own synthesis draws the arm to the hand centre (no sleeve over the hand): the measured
 # hand is the hand centre, no skin offset to take back.
-SUBJECT = dataclasses.replace(SETTINGS.subject, hand_skin_offset_mm=0.0)
+SUBJECT = dataclasses.replace(SETTINGS.subject, hand_skin_offset_mm=0.0, sleeve_sag_mm=0.0)
 L1, L2 = SUBJECT.upper_arm_mm, SUBJECT.forearm_mm
 HEAD = np.array([-60.0, -180.0, 1700.0])
 SHOULDER = body.shoulder_from_head(HEAD, SUBJECT)

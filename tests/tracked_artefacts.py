@@ -9,7 +9,7 @@ plain grey frames. `from tracked_artefacts import ...` (tests/ is on sys.path).
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -69,7 +69,10 @@ def write_tracked_session(root: Path, rig: StereoRig, settings: Settings, *, n_f
     out = root / "armcap"
     w, h = rig.image_size_px
     (root / "session.yaml").parent.mkdir(parents=True, exist_ok=True)
-    (root / "session.yaml").write_text(f"fps: {FPS}\n", encoding="utf-8")
+    # Tracked here without the stage: no sag estimate, so the session says what was used.
+    (root / "session.yaml").write_text(f"fps: {FPS}\nsubject:\n  sleeve_sag_mm: 0\n",
+                                       encoding="utf-8")
+    subject = replace(settings.subject, sleeve_sag_mm=0.0)
     grey = np.full((h, w, 3), BACKGROUND_BGR, np.uint8)
     for cam in ("left", "right"):
         (root / "frames" / cam).mkdir(parents=True, exist_ok=True)
@@ -91,8 +94,7 @@ def write_tracked_session(root: Path, rig: StereoRig, settings: Settings, *, n_f
                 sil.add(k, c, masks[c])
             hand = np.full(3, np.nan) if k in no_hand else joints[k, 3]
             result, curve, history = tracking.track_frame(
-                k, k / FPS, joints[k, 0], hand, masks, rig, settings.subject, settings.track,
-                history)
+                k, k / FPS, joints[k, 0], hand, masks, rig, subject, settings.track, history)
             rows.writerow(result_row(result))
             sims.write(k, curve)
             results.append(result)
