@@ -69,12 +69,17 @@ from armcap_cli.skin_blobs import (
     blob_cells_of,
     centre_below_hair,
     centre_from_free_edge,
+    centre_reach,
     complete_cut_centre,
+    cut_alike,
+    cut_sides,
     find_blobs,
     hand_outline,
     hand_outline_centre,
+    in_image,
     measure_part,
     pieces,
+    remembered_cut_centre,
     shape_fits,
     split_thin_tails,
     thickest_piece,
@@ -141,6 +146,9 @@ class SegmentState:
     headless: int = 0    # frames in a row without a head pair (see `_BOX_RESET_MISSES`)
     # Per camera the hand's area (px) in the last frames it was a blob of its own.
     hand_areas: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
+    # Per camera (frame, `centre_reach`) of the last frame the hand's blob was whole: not cut
+    # by the image border, not on the face (see `remembered_cut_centre`).
+    hand_reach: tuple[tuple[int, np.ndarray] | None, tuple[int, np.ndarray] | None] = (None, None)
     # Per camera where the face's skin lay in the last frame the views agreed on it (or, while
     # no agreement is recent, the last frame the hand was a blob of its own in both).
     face_shapes: tuple[FaceShape | None, FaceShape | None] = (None, None)
@@ -1073,11 +1081,23 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             d_uv = coverage_centroid(hand_part.xs, hand_part.ys, frames_bgr[c],
                                      backgrounds[c].bgr, gains[c], fg[c])
         views.append(ViewResult(h_uv, h_area, d_uv, d_area, head_idx[c], hand_idx[c]))
+    hand_outside = False   # the hand's centre beyond the image border in a view
     for k, idx in ((0, head_idx), (1, hand_idx)):
         if min(idx) < 0:
             continue
         part = [parts[c][k] for c in range(2)]
         uv = [views[c].head_px if k == 0 else views[c].hand_px for c in range(2)]
+        if k == 1 and cut_alike(part[0], part[1], size):
+            # Cut on the same side in both views (a hand below the bottom of both images):
+            # neither view shows its centre, but each did when it last saw the hand whole. A
+            # centre beyond the border is followed, and not measured (easy 1713 frames 91-101:
+            # a third of the hand in the images, its centroids' point 43 mm off).
+            done = [remembered_cut_centre(uv[c], part[c], state.hand_reach[c], frame, size)
+                    for c in range(2)]
+            if all(d is not None for d in done):
+                views = [replace(views[c], hand_px=done[c]) for c in range(2)]
+                hand_outside = not all(in_image(d, size) for d in done)
+                continue
         for c in range(2):
             fixed = complete_cut_centre(uv[c], part[c], uv[1 - c], part[1 - c], size)
             views[c] = replace(views[c], **{("head_px", "hand_px")[k]: fixed})
@@ -1221,7 +1241,11 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         # the collar joined to it, would be taught as the face's colours.
         colours = _colours_learnt(colours, frames_bgr, backgrounds, blobs, head_idx, head_mm,
                                   hand_mm, changed, on_body, torsos, rig, seg)
-    hand_areas = state.hand_areas
+    hand_areas, hand_reach = state.hand_areas, list(state.hand_reach)
+    for c in range(2):
+        part = parts[c][1]
+        if not on_face and part is not None and not cut_sides(part, size).any():
+            hand_reach[c] = (frame, centre_reach(views[c].hand_px, part))
     if not on_face and min(hand_idx) >= 0:
         hand_areas = tuple((*h, float(v.hand_area_px))[-_HAND_AREA_HISTORY:]
                            for h, v in zip(state.hand_areas, views, strict=True))
@@ -1244,8 +1268,13 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                         head_frame=frame if np.all(np.isfinite(head_mm)) else state.head_frame,
                         skin_boxes=(boxes[0], boxes[1]), colours=(colours[0], colours[1]),
                         body_templates=(templates[0], templates[1]), headless=headless,
-                        hand_areas=hand_areas, apart=last_apart)
+                        hand_areas=hand_areas, hand_reach=(hand_reach[0], hand_reach[1]),
+                        apart=last_apart)
     windows = tuple((head_win[c], hand_win[c]) for c in range(2))
+    if hand_outside:
+        # Followed as found, but not measured: what the views see is not the hand's centre.
+        views = [replace(v, hand_px=np.full(2, np.nan)) for v in views]
+        hand_mm = np.full(3, np.nan)
     result = FrameSegmentation((views[0], views[1]), head_mm, hand_mm, (sils[0], sils[1]),
                                tuple(rois), (own_blobs[0], own_blobs[1]), windows)
     return result, new_state

@@ -677,6 +677,64 @@ def centre_from_free_edge(cut_u: np.ndarray, whole_u: np.ndarray, whole_centre: 
     return free + (whole_centre - whole_free) / scale
 
 
+def cut_sides(part: BlobPart, image_size_px: tuple[int, int]) -> np.ndarray:
+    """(4,) bool: does the image border cut the blob at u0, v0, u1, v1 (its extent's sides)?"""
+    w, h = image_size_px
+    e = part.extent_px
+    return np.array([e[0] <= 0, e[1] <= 0, e[2] >= w - 1, e[3] >= h - 1])
+
+
+def cut_alike(part: BlobPart, other_part: BlobPart, image_size_px: tuple[int, int]) -> bool:
+    """Does the image border cut both views' blobs on the same side of an axis (and neither on
+    the other side of it)?"""
+    a, b = cut_sides(part, image_size_px), cut_sides(other_part, image_size_px)
+    return any(a[i] == b[i] and a[i + 2] == b[i + 2] and a[i] != a[i + 2] for i in range(2))
+
+
+def in_image(uv_px: np.ndarray, image_size_px: tuple[int, int]) -> bool:
+    """Is the point inside the image (pixel centres 0 .. size - 1)?"""
+    w, h = image_size_px
+    return bool(0.0 <= uv_px[0] <= w - 1 and 0.0 <= uv_px[1] <= h - 1)
+
+
+def centre_reach(uv_px: np.ndarray, part: BlobPart) -> np.ndarray:
+    """(4,) the centre's distances to the blob's extent's sides u0, v0, u1, v1, px."""
+    e = part.extent_px
+    return np.array([uv_px[0] - e[0], uv_px[1] - e[1], e[2] - uv_px[0], e[3] - uv_px[1]])
+
+
+_REACH_MAX_AGE = 30   # frames a whole hand's `centre_reach` stands in for its cut part's
+
+
+def remembered_cut_centre(uv_px: np.ndarray, part: BlobPart,
+                          reach: tuple[int, np.ndarray] | None, frame: int,
+                          image_size_px: tuple[int, int]) -> np.ndarray | None:
+    """(2,) centre of a blob the image border cuts, from the same view's last whole one.
+
+    `reach` is (frame, `centre_reach`) of the last frame the view saw the blob whole. On each
+    axis the border cuts on one side, the centre is as far from the blob's inner edge as it was
+    then, if that is further out than `uv_px` (the border took something): possibly beyond the
+    border. None without a `reach` of at most `_REACH_MAX_AGE` frames before `frame`.
+
+    The object must keep its size and turn little while it leaves the image; a hand leaving at
+    arm's length mostly does. `complete_cut_centre` is what a blob cut in one view has instead
+    (the other view sees it whole now), and one cut alike in both without this.
+    """
+    if reach is None or frame - reach[0] > _REACH_MAX_AGE:
+        return None
+    cut = cut_sides(part, image_size_px)
+    e, d = part.extent_px, reach[1]
+    out = np.array(uv_px, np.float64)
+    for a in range(2):
+        if cut[a] == cut[a + 2]:
+            continue
+        if cut[a + 2]:   # cut on the far side: measured from the near one
+            out[a] = max(out[a], e[a] + d[a])
+        else:
+            out[a] = min(out[a], e[a + 2] - d[a + 2])
+    return out
+
+
 def complete_cut_centre(uv_px: np.ndarray, part: BlobPart, other_uv_px: np.ndarray,
                         other_part: BlobPart, image_size_px: tuple[int, int]) -> np.ndarray:
     """(2,) centre of a blob the image border cuts, from the same blob in the other view.
@@ -694,11 +752,12 @@ def complete_cut_centre(uv_px: np.ndarray, part: BlobPart, other_uv_px: np.ndarr
     of them (easy 1604's left view sees the hand 0.7 times as long); it is what a blob without
     pixels (all too dark) takes.
 
-    Cut on the same side in both views (a hand below the bottom of both images), neither view
-    has the centre; the two centroids would then lie on different points of the hand, and the
-    pair would not triangulate (8-11 px of reprojection error). The view that sees less of it
-    takes the other's offset from the inner edge: both then name the same point of the hand, a
-    little inside its centre. An axis cut on opposite sides in the two views keeps both.
+    Cut on the same side in both views (a hand below the bottom of both images, and not seen
+    whole lately: else `remembered_cut_centre`), neither view has the centre; the two centroids
+    would then lie on different points of the hand, and the pair would not triangulate (8-11 px
+    of reprojection error). The view that sees less of it takes the other's offset from the
+    inner edge: both then name the same point of the hand, a little inside its centre. An axis
+    cut on opposite sides in the two views keeps both.
     """
     w, h = image_size_px
     out = np.array(uv_px, np.float64)

@@ -1916,6 +1916,43 @@ def test_a_blob_cut_by_the_border_takes_its_centre_from_the_other_view() -> None
         == pytest.approx(_part_of(long).uv_px)
 
 
+def test_a_blob_cut_alike_in_both_views_takes_its_centre_from_its_last_whole_self() -> None:
+    # A hand 60 px long, its centre 30 px below its top, seen whole at frame 10; at frame 14
+    # the bottom border leaves its top 25 px: the centroid of that lies 17 px above the centre.
+    h, w = 100, 120
+    whole = _part_of(_ellipse(h, w, (60, 50), (12, 30)))
+    reach = (10, skin_blobs.centre_reach(whole.uv_px, whole))
+    assert reach[1] == pytest.approx([12.0, 30.0, 12.0, 30.0], abs=0.5)
+    low = _ellipse(h, w, (62, 105), (12, 30))     # its centre 6 px below the image
+    cut = _part_of(low)
+    assert skin_blobs.cut_sides(cut, (w, h)).tolist() == [False, False, False, True]
+    assert cut.uv_px[1] < 105 - 15
+    got = skin_blobs.remembered_cut_centre(cut.uv_px, cut, reach, 14, (w, h))
+    assert got == pytest.approx([cut.uv_px[0], 105.0], abs=1.0)
+    assert not skin_blobs.in_image(got, (w, h)) and skin_blobs.in_image(whole.uv_px, (w, h))
+    # the same cut by the top border (mirrored), and by the left one (transposed)
+    flipped = _part_of(low[::-1])
+    assert skin_blobs.remembered_cut_centre(flipped.uv_px, flipped, reach, 14, (w, h)) == \
+        pytest.approx([cut.uv_px[0], h - 1 - 105.0], abs=1.0)
+    # lying across, leaving by the left border: from the inner (right) edge
+    across = _part_of(_ellipse(h, w, (60, 50), (30, 12)))
+    left = _part_of(_ellipse(h, w, (-6, 50), (30, 12)))
+    assert skin_blobs.cut_sides(left, (w, h)).tolist() == [True, False, False, False]
+    assert skin_blobs.remembered_cut_centre(
+        left.uv_px, left, (10, skin_blobs.centre_reach(across.uv_px, across)), 14, (w, h)) == \
+        pytest.approx([-6.0, 50.0], abs=1.0)
+    # too long ago, or nothing taken (a blob that only touches the border): no change
+    assert skin_blobs.remembered_cut_centre(cut.uv_px, cut, (10, reach[1]), 41, (w, h)) is None
+    assert skin_blobs.remembered_cut_centre(cut.uv_px, cut, None, 14, (w, h)) is None
+    short = (10, np.array([12.0, 5.0, 12.0, 5.0]))
+    assert skin_blobs.remembered_cut_centre(cut.uv_px, cut, short, 14, (w, h)) == \
+        pytest.approx(cut.uv_px)
+    # both views cut at the bottom are alike; the bottom in one and the top in the other not
+    assert skin_blobs.cut_alike(cut, cut, (w, h))
+    assert not skin_blobs.cut_alike(cut, flipped, (w, h))
+    assert not skin_blobs.cut_alike(whole, cut, (w, h))
+
+
 def test_silhouette_values_roi_and_body_area(settings, rig) -> None:
     head = np.array([0.0, -150.0, 1600.0])
     cam = rig.camera("left")
@@ -2528,3 +2565,37 @@ def test_a_settled_head_lets_a_frame_that_finds_no_face_look_for_the_hand_on_it(
     for k in range(16, 20):
         assert min(v.hand_blob for v in results[k].views) >= 0, k
         assert np.linalg.norm(results[k].hand_mm - on_face) < 12.0, (k, results[k].hand_mm)
+
+
+def test_a_hand_leaving_the_bottom_of_both_images_keeps_its_centre_then_is_not_measured(
+        settings, rig) -> None:
+    # Easy 1713 frames 87-107: the hand goes down out of both images. The centroids of what is
+    # left lie on the hand's top, 43 mm from its centre; each view saw the hand whole a few
+    # frames before, and its centre is that far from the blob's top. Once the centre is beyond
+    # the border the hand is followed but not measured.
+    head = np.array([0.0, -150.0, 1800.0])
+    left = rig.camera("left")
+    top = 480 - 1 - 18          # the disc (18 px in radius) just whole
+    # depths along the left view's ray through (380, v): from whole to its centre 12 px out
+    vs = [top - 20.0, top - 10.0] + [top + d for d in (6.0, 11.0, 13.0, 15.0, 17.0, 24.0, 30.0)]
+
+    def hand(k):
+        x, y = (np.array([380.0, vs[k]]) - left.K[:2, 2]) / np.diag(left.K)[:2]
+        return 1500.0 * np.array([x, y, 1.0])
+
+    results, _ = _segment_person(rig, settings, head, hand, len(vs), lambda k, im: None,
+                                 arm_test=False)
+    cut = 0
+    for k, res in enumerate(results):
+        # where each view drew the disc's centre
+        drawn = [np.round(rig.camera(c).project(hand(k)[None])[0]) for c in segmentation.CAMERAS]
+        assert min(v.hand_blob for v in res.views) >= 0, k        # followed throughout
+        if all(v <= 479 for _, v in drawn):
+            cut += drawn[0][1] > top and drawn[1][1] > top
+            for c in range(2):
+                assert np.abs(res.views[c].hand_px - drawn[c]).max() <= 1.0, (k, c)
+            assert np.linalg.norm(res.hand_mm - hand(k)) < 10.0, k
+        else:
+            assert np.isnan(res.hand_mm).all(), k
+            assert all(v.status == segmentation.STATUS_NO_HAND for v in res.views)
+    assert cut >= 2 and np.isnan(results[-1].hand_mm).all()
