@@ -482,6 +482,25 @@ def _pixel_centred(blobs: SkinBlobs, window: tuple[np.ndarray | None, float], ex
     return replace(blobs, centroids_px=uv, areas_px=area)
 
 
+def _neck_cut_centred(blobs: SkinBlobs, window: tuple[np.ndarray | None, float], exclude: int,
+                      seg: SegmentSettings) -> SkinBlobs:
+    """`blobs` with the centroid and area of each blob in `window` (but `exclude`) that could
+    be a hand those of its thickest piece (`thickest_piece`): the hand of two that touch in
+    this view. Their one blob's centre lies between them, off the epipolar line of the other
+    view's hand and so in no pair (hard 1721 at 4, frames 92-96: the right view's, 2200 px,
+    18 px from the hand's centre); `_agreeing_pieces` then measures the piece."""
+    cand = np.flatnonzero(shape_fits(blobs, seg.hand) & in_window(blobs, *window)
+                          & (np.arange(len(blobs)) != exclude))
+    uv, area = blobs.centroids_px.copy(), blobs.areas_px.copy()
+    for k in cand:
+        part = thickest_piece(measure_part(
+            blobs, int(k), min_relative_intensity=seg.skin.min_relative_intensity,
+            follow_thick=True))
+        if part.xs.size:
+            uv[k], area[k] = part.uv_px, part.area_px
+    return replace(blobs, centroids_px=uv, areas_px=area)
+
+
 @dataclass(frozen=True)
 class Background:
     """The empty scene of one camera and where it is already skin-coloured."""
@@ -1014,6 +1033,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         # px off its pixels', and the pair then out of reach or off the epipolar line; a
         # small hand's area in the grid's cells can be below the least a hand's may be.
         di, dj = _choose_hand(tuple(_pixel_centred(b, win, ex, seg) for b, win, ex in
+                                    zip(own_blobs, hand_win, not_hand, strict=True)),
+                              hand_win, not_hand, rig, shoulder, seg, subject, ends_arm)
+    if min(di, dj) < 0:
+        di, dj = _choose_hand(tuple(_neck_cut_centred(b, win, ex, seg) for b, win, ex in
                                     zip(own_blobs, hand_win, not_hand, strict=True)),
                               hand_win, not_hand, rig, shoulder, seg, subject, ends_arm)
     rel = seg.skin.min_relative_intensity

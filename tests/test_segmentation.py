@@ -2599,3 +2599,24 @@ def test_a_hand_leaving_the_bottom_of_both_images_keeps_its_centre_then_is_not_m
             assert np.isnan(res.hand_mm).all(), k
             assert all(v.status == segmentation.STATUS_NO_HAND for v in res.views)
     assert cut >= 2 and np.isnan(results[-1].hand_mm).all()
+
+
+def test_a_hand_touching_the_other_hand_is_offered_for_pairing_at_its_thickest_piece(
+        settings) -> None:
+    # Hard 1721 at 4, frames 92-96: in the right view the subject's other hand touches the
+    # hand; their one blob's centre lies between them, 14 px off the epipolar line of the left
+    # view's hand, and no pair was found. Cut at its neck the blob has the hand's centre.
+    import cv2
+
+    mask = np.zeros((200, 240), np.uint8)
+    cv2.ellipse(mask, (100, 80), (24, 34), 0, 0, 360, 1, -1)    # the hand
+    cv2.circle(mask, (100, 131), 18, 1, -1)                     # the other hand, touching
+    blobs = skin_blobs.find_blobs(mask.astype(bool), downsample=4)
+    k = int(np.argmax(blobs.areas_px))
+    assert blobs.centroids_px[k][1] > 80 + 10                  # between the two
+    got = segmentation._neck_cut_centred(blobs, (None, 0.0), -1, settings.segment)
+    assert got.centroids_px[k] == pytest.approx([100.0, 80.0], abs=1.5)
+    assert got.areas_px[k] < 0.8 * blobs.areas_px[k]
+    # an excluded blob (the face) keeps its centre
+    kept = segmentation._neck_cut_centred(blobs, (None, 0.0), k, settings.segment)
+    assert kept.centroids_px[k] == pytest.approx(blobs.centroids_px[k])
