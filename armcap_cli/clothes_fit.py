@@ -67,11 +67,16 @@ def frame_scores(setting: str, frame: int, time_s: float, head_mm: np.ndarray,
     (K,) float64: per value the best legal similarity less its hand slide's cost (as the tracker
     weighs a slide near full reach); NaN where that value leaves no legal pose.
     """
+    values = tuple(float(v) for v in (GRID_MM[setting] if values_mm is None else values_mm))
+    if setting == "sleeve_sag_mm":   # the sag changes the match alone: the rest done once
+        cands = tracking.frame_candidates_by_sag(frame, time_s, head_mm, hand_mm, silhouettes,
+                                                 rig, subject, settings, values, grey=grey)
+    else:
+        cands = [tracking.frame_candidates(frame, time_s, head_mm, hand_mm, silhouettes, rig,
+                                           replace(subject, **{setting: v}), settings,
+                                           grey=grey) for v in values]
     out = []
-    for value in GRID_MM[setting] if values_mm is None else values_mm:
-        c = tracking.frame_candidates(frame, time_s, head_mm, hand_mm, silhouettes, rig,
-                                      replace(subject, **{setting: float(value)}), settings,
-                                      grey=grey)
+    for c in cands:
         legal = (c.reason == tracking.LEGAL) & np.isfinite(c.score)
         out.append(float(np.max(c.score[legal])) - tracking.slide_cost(c.slide_residual_mm,
                                                                        settings)

@@ -406,6 +406,35 @@ def frame_candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_
     grey : {"left", "right": (H, W) float32} or None
         The frame's grey images, for the stereo cue (`track.photo_weight`); None leaves it out.
     """
+    return [layer[0] for layer in _candidate_layers(
+        frame, time_s, head_mm, hand_mm, silhouettes, rig, subject, settings,
+        (subject.sleeve_sag_mm,), grey)]
+
+
+def frame_candidates_by_sag(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndarray,
+                            silhouettes: dict[str, np.ndarray], rig: StereoRig, subject: Subject,
+                            settings: TrackSettings, sags_mm: tuple[float, ...], *,
+                            grey: dict[str, np.ndarray] | None = None) -> list[Candidates]:
+    """`frame_candidates` for each sleeve sag of `sags_mm` (`subject.sleeve_sag_mm` is not
+    used): the circles, the constraints and the stereo cue, which the sag leaves alone, are
+    computed once (`clothes_fit`'s estimate tries six)."""
+    layers = _candidate_layers(frame, time_s, head_mm, hand_mm, silhouettes, rig, subject,
+                               settings, tuple(sags_mm), grey)
+    out = []
+    for k in range(len(sags_mm)):
+        best = None
+        for layer in layers:
+            if best is None or _better(layer[k], best, settings):
+                best = layer[k]
+        out.append(best)
+    return out
+
+
+def _candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndarray,
+                      silhouettes: dict[str, np.ndarray], rig: StereoRig, subject: Subject,
+                      settings: TrackSettings, sags_mm: tuple[float, ...],
+                      grey: dict[str, np.ndarray] | None) -> list[list[Candidates]]:
+    """`frame_candidate_layers`, each layer for every sleeve sag of `sags_mm`: [layer][sag]."""
     alphas = alpha_grid(settings.alpha_step_rad)
     n_alpha = len(alphas)
     head = np.asarray(head_mm, float)
@@ -414,14 +443,14 @@ def frame_candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_
     no_score = np.full(n_alpha, np.nan, np.float32)
 
     def failed(status: str, shoulder, hand_, note="", reason=untested, circle=None):
-        return Candidates(frame, time_s, status, note, head if status != NO_HEAD else _nan3(),
-                          shoulder, hand_, circle, alphas, reason, no_score)
+        return [[Candidates(frame, time_s, status, note, head if status != NO_HEAD else _nan3(),
+                            shoulder, hand_, circle, alphas, reason, no_score)] * len(sags_mm)]
 
     if not np.all(np.isfinite(head)):
-        return [failed(NO_HEAD, _nan3(), hand if np.all(np.isfinite(hand)) else _nan3())]
+        return failed(NO_HEAD, _nan3(), hand if np.all(np.isfinite(hand)) else _nan3())
     shoulder = body.shoulder_from_head(head, subject)
     if not np.all(np.isfinite(hand)):
-        return [failed(NO_HAND, shoulder, _nan3())]
+        return failed(NO_HAND, shoulder, _nan3())
     skin = hand
     hand = body.hand_from_skin(shoulder, skin, subject)
     reach = subject.upper_arm_mm + subject.forearm_mm
@@ -435,21 +464,21 @@ def frame_candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_
         slides = np.concatenate([slides, -away_slides(sh, reach, settings.reach_slack_mm)[1:]])
     for slide in slides:
         h = hand + (shoulder - hand) * (slide / sh) if slide != 0 else hand
-        cand = _circle_candidates(frame, time_s, head, shoulder, h, values, rig, subject,
-                                  settings, alphas, grey)
+        cands = _circle_candidates(frame, time_s, head, shoulder, h, values, rig, subject,
+                                   settings, alphas, grey, sags_mm)
+        if slide != 0 and cands[0].status != OK:
+            continue
         if slide > 0:
-            if cand.status != OK:
-                continue
-            cand = replace(cand, note=f"hand slid {slide:.0f} mm towards the shoulder "
-                           "(near full reach)",
-                           slide_residual_mm=float(max(slide - max(sh - reach, 0.0), 0.0)))
+            cands = [replace(c, note=f"hand slid {slide:.0f} mm towards the shoulder "
+                             "(near full reach)",
+                             slide_residual_mm=float(max(slide - max(sh - reach, 0.0), 0.0)))
+                     for c in cands]
         elif slide < 0:
-            if cand.status != OK:
-                continue
-            cand = replace(cand, note=f"hand slid {-slide:.0f} mm away from the shoulder "
-                           "(cut by the image border)", slide_residual_mm=float(-slide))
-        layers.append(cand)
-    if layers[0].status != OK and len(layers) > 1:
+            cands = [replace(c, note=f"hand slid {-slide:.0f} mm away from the shoulder "
+                             "(cut by the image border)", slide_residual_mm=float(-slide))
+                     for c in cands]
+        layers.append(cands)
+    if layers[0][0].status != OK and len(layers) > 1:
         layers = layers[1:]   # the measured hand leaves no pose, a slid one does
     return layers
 
@@ -539,15 +568,17 @@ def match_values_by_camera(silhouettes: dict[str, np.ndarray], hand_mm: np.ndarr
 def _circle_candidates(frame: int, time_s: float, head: np.ndarray, shoulder: np.ndarray,
                        hand: np.ndarray, match_values: dict[str, np.ndarray], rig: StereoRig,
                        subject: Subject, settings: TrackSettings, alphas: np.ndarray,
-                       grey: dict[str, np.ndarray] | None) -> Candidates:
+                       grey: dict[str, np.ndarray] | None, sags_mm: tuple[float, ...]
+                       ) -> list[Candidates]:
     """`frame_candidates` for one shoulder and hand point, matched against `match_values`
-    (`match_values_by_camera`, computed once for all the layers of a frame)."""
+    (`match_values_by_camera`, computed once for all the layers of a frame), for each sleeve
+    sag of `sags_mm`."""
     n_alpha = len(alphas)
     no_score = np.full(n_alpha, np.nan, np.float32)
 
     def failed(status: str, note: str, reason: np.ndarray, circle=None):
-        return Candidates(frame, time_s, status, note, head, shoulder, hand, circle, alphas,
-                          reason, no_score)
+        return [Candidates(frame, time_s, status, note, head, shoulder, hand, circle, alphas,
+                           reason, no_score)] * len(sags_mm)
 
     circle = elbow_circle(shoulder, hand, upper_arm_mm=subject.upper_arm_mm,
                           forearm_mm=subject.forearm_mm)
@@ -565,21 +596,24 @@ def _circle_candidates(frame: int, time_s: float, head: np.ndarray, shoulder: np
     if not legal.any():
         return failed(NO_LEGAL_POSE, "no alpha passes the kinematic and collision constraints",
                       reason, circle)
-    score = no_score.copy()
-    score[legal] = pose_scores(shoulder, elbows[legal], hand, match_values, rig, settings, grey,
-                               sag_mm=subject.sleeve_sag_mm)
-    return Candidates(frame, time_s, OK, "stretched" if circle.stretched else "", head, shoulder,
-                      hand, circle, alphas, reason, score)
+    photo = photo_scores(shoulder, elbows[legal], hand, rig, settings, grey)
+    out = []
+    for sag in sags_mm:
+        score = no_score.copy()
+        score[legal] = pose_scores(shoulder, elbows[legal], hand, match_values, rig, settings,
+                                   grey, sag_mm=sag, photo=photo)
+        out.append(Candidates(frame, time_s, OK, "stretched" if circle.stretched else "", head,
+                              shoulder, hand, circle, alphas, reason, score))
+    return out
 
 
 def pose_scores(shoulder_mm: np.ndarray, elbows_mm: np.ndarray, hand_mm: np.ndarray,
                 match_values: dict[str, np.ndarray], rig: StereoRig, settings: TrackSettings,
-                grey: dict[str, np.ndarray] | None = None, *, sag_mm: float = 0.0
-                ) -> np.ndarray:
+                grey: dict[str, np.ndarray] | None = None, *, sag_mm: float = 0.0,
+                photo: np.ndarray | None = None) -> np.ndarray:
     """The objective of each candidate elbow (A,): equation 13 averaged over the matched cameras
-    (at the middle of a sleeve that hangs `sag_mm` low: `body.sleeve_samples`), plus
-    `track.photo_weight` times the stereo correlation of the arm's front surface when the
-    frame's grey images are given (`uses_photo`)."""
+    (at the middle of a sleeve that hangs `sag_mm` low: `body.sleeve_samples`), plus the stereo
+    cue (`photo_scores`; `photo` when already computed for these elbows)."""
     samples = body.sleeve_samples(shoulder_mm, elbows_mm, hand_mm, settings.samples_per_segment,
                                   sag_mm)
     total = np.zeros(len(samples))
@@ -587,15 +621,25 @@ def pose_scores(shoulder_mm: np.ndarray, elbows_mm: np.ndarray, hand_mm: np.ndar
         total += silhouette_similarity(rig.camera(cam).project(samples), values,
                                        width_px=settings.arm_width_px)
     total /= len(match_values)
-    if uses_photo(settings) and grey is not None:
-        # Half as many samples: neighbouring patches overlap by more than half anyway.
-        total += settings.photo_weight * photo_consistency.arm_photo_consistency(
-            np.stack(np.broadcast_arrays(shoulder_mm, elbows_mm, hand_mm), axis=1), grey, rig,
-            n_per_segment=max(2, settings.samples_per_segment // 2),
-            radius_mm=settings.arm_radius_mm, half_px=settings.photo_patch_px,
-            min_contrast=settings.photo_min_contrast, skip_ends=(1, 2),
-            behind_mm=settings.photo_behind_mm)
-    return total
+    if photo is None:
+        photo = photo_scores(shoulder_mm, elbows_mm, hand_mm, rig, settings, grey)
+    return total + photo
+
+
+def photo_scores(shoulder_mm: np.ndarray, elbows_mm: np.ndarray, hand_mm: np.ndarray,
+                 rig: StereoRig, settings: TrackSettings,
+                 grey: dict[str, np.ndarray] | None) -> np.ndarray:
+    """`track.photo_weight` times the stereo correlation of the arm's front surface of each
+    candidate elbow (A,) when the frame's grey images are given (`uses_photo`), else 0."""
+    if not (uses_photo(settings) and grey is not None):
+        return np.zeros(len(elbows_mm))
+    # Half as many samples: neighbouring patches overlap by more than half anyway.
+    return settings.photo_weight * photo_consistency.arm_photo_consistency(
+        np.stack(np.broadcast_arrays(shoulder_mm, elbows_mm, hand_mm), axis=1), grey, rig,
+        n_per_segment=max(2, settings.samples_per_segment // 2),
+        radius_mm=settings.arm_radius_mm, half_px=settings.photo_patch_px,
+        min_contrast=settings.photo_min_contrast, skip_ends=(1, 2),
+        behind_mm=settings.photo_behind_mm)
 
 
 def result_for(c: Candidates, index: int | None, offset: float = 0.0, *,

@@ -89,3 +89,29 @@ def test_the_sag_the_sleeve_hangs_by_explains_the_silhouettes_best(rig, true_mm)
     est = _estimate(rig, "sleeve_sag_mm", sags, scenes)
     assert est.setting == "sleeve_sag_mm" and est.frames == len(POSES)
     assert est.value_mm == true_mm
+
+
+@pytest.mark.parametrize("photo_weight", [0.0, 0.2])
+def test_candidates_by_sag_are_those_of_each_sag_alone(rig, photo_weight) -> None:
+    # The estimate's shortcut (the circles, constraints and stereo cue once for all sags) must
+    # give exactly what the tracker computes with each sag, near full reach too (layers).
+    from armcap_cli import tracking
+
+    settings = dataclasses.replace(_track(alpha_step_rad=np.radians(2.0)),
+                                   photo_weight=photo_weight, cameras="both")
+    noise = np.random.default_rng(3).normal(120.0, 40.0, (2, 480, 640)).astype(np.float32)
+    grey = {"left": cv2.blur(noise[0], (5, 5)), "right": cv2.blur(noise[1], (5, 5))}
+    sags = (0.0, 6.0, 14.0)
+    for pose in POSES[:3]:
+        E, H = _pose(*pose)
+        sils = {c: _sleeve(rig, c, SHOULDER, E, H, sag_mm=10.0) for c in ("left", "right")}
+        got = tracking.frame_candidates_by_sag(0, 0.0, HEAD, H, sils, rig, SUBJECT, settings,
+                                               sags, grey=grey)
+        for sag, c in zip(sags, got, strict=True):
+            alone = tracking.frame_candidates(0, 0.0, HEAD, H, sils, rig,
+                                              dataclasses.replace(SUBJECT, sleeve_sag_mm=sag),
+                                              settings, grey=grey)
+            np.testing.assert_array_equal(c.score, alone.score)
+            assert (c.status, c.note, c.slide_residual_mm) == \
+                (alone.status, alone.note, alone.slide_residual_mm)
+        assert not np.array_equal(got[0].score, got[2].score)
