@@ -36,6 +36,11 @@ ARTEFACT = {"sleeve_sag_mm": ("sleeve_sag.json", "sag"),
 SAMPLE_EVERY = 4                                      # every this many frames are scored
 
 
+def label(setting: str) -> str:
+    """How a setting is named to a person: "sleeve_sag_mm" -> "sleeve sag"."""
+    return setting.removesuffix("_mm").replace("_", " ")
+
+
 @dataclass(frozen=True)
 class Estimate:
     setting: str                         # the subject setting, e.g. "sleeve_sag_mm"

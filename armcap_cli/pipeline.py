@@ -377,7 +377,7 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Se
                   for frame, t, head, hand, masks, grey in progress(
                       observations(clothes_fit.SAMPLE_EVERY),
                       total=-(-len(points) // clothes_fit.SAMPLE_EVERY),
-                      desc=setting.removesuffix("_mm").replace("_", " "), quiet=quiet)]
+                      desc=clothes_fit.label(setting), quiet=quiet)]
         estimates.append(clothes_fit.choose(setting, np.array(sample)))
         subject = replace(subject, **{setting: estimates[-1].value_mm})
 
@@ -428,7 +428,7 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Se
         else:
             (out_dir / name).unlink(missing_ok=True)   # an earlier auto run's
     estimated = "".join(
-        f", {e.setting.removesuffix('_mm').replace('_', ' ')} {e.value_mm:g} mm " +
+        f", {clothes_fit.label(e.setting)} {e.value_mm:g} mm " +
         ("(estimated)" if e.frames else "(no sampled frame posed at every value)")
         for e in sorted(estimates, key=lambda e: e.setting))
     n = len(points)
@@ -438,16 +438,21 @@ def _track_stage(out_dir: Path, resolved: config_mod.ResolvedConfig, session: Se
             f"{out_dir / 'trajectory.csv'}")
 
 
-# Subject settings that only the tracker reads (what the clothes do to the images).
-CLOTHES_SETTINGS = ("subject.hand_skin_offset_mm", "subject.sleeve_sag_mm")
+def _clothes_settings() -> tuple[str, ...]:
+    """The subject settings only the tracker reads (what the clothes do to the images), as
+    config paths."""
+    from armcap_cli.clothes_fit import GRID_MM
+
+    return tuple(f"subject.{name}" for name in GRID_MM)
 
 
 def _track_key_settings(resolved: config_mod.ResolvedConfig) -> dict:
     """The settings the track stage depends on. The clothes' settings are hashed as read (8 and
     8.0 alike) and left out at 0, the paper's arm: outputs tracked before they existed stay
     fresh."""
-    out = resolved.section("fps", "subject", "triangulate", "track", without=CLOTHES_SETTINGS)
-    for key in CLOTHES_SETTINGS:
+    clothes = _clothes_settings()
+    out = resolved.section("fps", "subject", "triangulate", "track", without=clothes)
+    for key in clothes:
         name = key.removeprefix("subject.")
         value = getattr(resolved.settings.subject, name)
         if value != 0:
@@ -512,7 +517,7 @@ def track_session(session_path: Path, *, out: Path | None = None, force: bool = 
     seg = out_dir / "segment"
     key = manifest.stage_key([session.frames_dir, root / "background", calibration_yaml],
                              resolved.section("segment", "subject", "track.limits",
-                                              without=CLOTHES_SETTINGS),
+                                              without=_clothes_settings()),
                              root=root)
     lines.append(_stage(out_dir, "segment", key, [seg / "blobs.csv", seg / "silhouettes.bin"],
                         force, lambda: run_segment(session.root, **kw)))
