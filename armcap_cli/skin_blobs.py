@@ -634,20 +634,28 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
 _PROFILE_OUTER = 0.7
 
 
-def _centre_by_profile(cut_u: np.ndarray, other_u: np.ndarray, other_centre: float,
-                       hi: bool) -> float:
-    """Centre, along one axis, of a blob the border cuts on its high (`hi`) or low side, from
-    the same blob whole in the other view.
+def _centre_by_profile(cut_xy: tuple[np.ndarray, np.ndarray], cut_centre: np.ndarray,
+                       other_xy: tuple[np.ndarray, np.ndarray], other_centre: np.ndarray,
+                       axis: int, hi: bool) -> np.ndarray:
+    """(2,) centre of a blob the border cuts on the high (`hi`) or low side of `axis` (0: u,
+    1: v), measured at `cut_centre`, from the same blob whole in the other view, centred at
+    `other_centre` there.
 
-    `cut_u` and `other_u` (N,) int are the two blobs' pixel coordinates on the axis. The width
-    profile (pixels per column) of the cut blob's visible part is slid along the other's, and
-    the shift whose window looks most like it (cosine similarity: the two views may see the
-    object at different widths, a palm from the front and from the side) places the other's
-    centre in this view. Only the outer `_PROFILE_OUTER` of the visible part is matched: its
-    inner end may be a sleeve's edge rather than the object's own.
+    `cut_xy` and `other_xy` are the two blobs' pixel coordinates (xs, ys), (N,) int each. The
+    width profile (pixels per column along `axis`) of the cut blob's visible part is slid along
+    the other's, and the shift whose window looks most like it (cosine similarity: the two views
+    may see the object at different widths, a palm from the front and from the side) places the
+    other's centre in this view. Only the outer `_PROFILE_OUTER` of the visible part is matched:
+    its inner end may be a sleeve's edge rather than the object's own.
+
+    Across `axis` the centroid of what is left lies off the centre too where the object slants
+    (standard 1714's hand, cut by the bottom border in the right view only: 1-6 px towards its
+    wrist, 40-80 mm of depth). It moves as far as the other view's centroid moves when the part
+    this view does not see is taken away: the object slants alike in two views of it from
+    nearby, and a blob the border took nothing from stays where it is.
     """
     s = 1 if hi else -1
-    u, ou = s * np.asarray(cut_u), s * np.asarray(other_u)
+    u, ou = s * np.asarray(cut_xy[axis]), s * np.asarray(other_xy[axis])
     lo, olo = int(u.min()), int(ou.min())
     p = np.bincount(u - lo).astype(np.float64)
     q = np.bincount(ou - olo).astype(np.float64)
@@ -657,7 +665,13 @@ def _centre_by_profile(cut_u: np.ndarray, other_u: np.ndarray, other_centre: flo
     windows = np.where((at >= 0) & (at < q.size), q[np.clip(at, 0, q.size - 1)], 0.0)
     score = (windows @ p[x]) / np.maximum(np.linalg.norm(windows, axis=1), 1e-12)
     shift = int(shifts[np.argmax(score)])
-    return float(s * (lo + s * other_centre - olo - shift))
+    out = np.array(cut_centre, np.float64)
+    out[axis] = s * (lo + s * float(other_centre[axis]) - olo - shift)
+    seen = (ou - olo >= shift) & (ou - olo < p.size + shift)   # what this view sees of it
+    if seen.any():
+        b = 1 - axis
+        out[b] += float(np.mean(other_xy[b])) - float(np.mean(np.asarray(other_xy[b])[seen]))
+    return out
 
 
 # The percentile of a blob's pixel columns taken as its edge: a speck of noise is no edge.
@@ -746,11 +760,12 @@ def complete_cut_centre(uv_px: np.ndarray, part: BlobPart, other_uv_px: np.ndarr
     view's, keeps the centroid.
 
     Cut in this view only, the other view shows the whole object, and `_centre_by_profile`
-    finds where the visible part lies on it by the shape of its width along the cut. The other
-    view's offset from the inner edge, taken as it is, puts the centre 6-14 px too far out when
-    the two views see the object differently foreshortened, or a sleeve hides its wrist in one
-    of them (easy 1604's left view sees the hand 0.7 times as long); it is what a blob without
-    pixels (all too dark) takes.
+    finds where the visible part lies on it by the shape of its width along the cut, and what
+    the cut took across it where the object slants (unless the border cuts that axis too). The
+    other view's offset from the inner edge, taken as it is, puts the centre 6-14 px too far
+    out when the two views see the object differently foreshortened, or a sleeve hides its
+    wrist in one of them (easy 1604's left view sees the hand 0.7 times as long); it is what a
+    blob without pixels (all too dark) takes.
 
     Cut on the same side in both views (a hand below the bottom of both images, and not seen
     whole lately: else `remembered_cut_centre`), neither view has the centre; the two centroids
@@ -772,9 +787,14 @@ def complete_cut_centre(uv_px: np.ndarray, part: BlobPart, other_uv_px: np.ndarr
             # As long as the whole one: the border took nothing (the blob only touches it), or
             # the blob has taken in something else (skin-coloured checks of the sleeve).
             continue
-        coords = (part.xs, part.ys)[a], (other_part.xs, other_part.ys)[a]
-        if not (other_lo or other_hi) and coords[0].size and coords[1].size:
-            out[a] = _centre_by_profile(coords[0], coords[1], float(other_uv_px[a]), hi)
+        if not (other_lo or other_hi) and part.xs.size and other_part.xs.size:
+            centre = _centre_by_profile((part.xs, part.ys), out, (other_part.xs, other_part.ys),
+                                        np.asarray(other_uv_px, np.float64), a, hi)
+            out[a] = centre[a]
+            b = 1 - a
+            if not (extent[b] <= 0 or extent[b + 2] >= size[b] - 1 or other_extent[b] <= 0
+                    or other_extent[b + 2] >= size[b] - 1):
+                out[b] = centre[b]   # not cut across: the slant's offset too
         elif hi:
             out[a] = extent[a] + (other_uv_px[a] - other_extent[a])
         else:

@@ -1887,7 +1887,7 @@ def test_a_blob_cut_by_the_border_takes_its_centre_from_the_other_view() -> None
         this[:, : 90 - length + sleeve] = False
         fixed = _complete(this, other)
         assert abs(fixed[0] - 90.0) <= 3.0, (length, sleeve, fixed)
-        assert fixed[1] == pytest.approx(_part_of(this).uv_px[1])
+        assert fixed[1] == pytest.approx(32.0, abs=0.5)
         # Its mirror image, cut by the left border, the same.
         mirrored = _complete(this[:, ::-1], other[:, ::-1])
         assert mirrored == pytest.approx([w - 1 - fixed[0], fixed[1]])
@@ -1914,6 +1914,35 @@ def test_a_blob_cut_by_the_border_takes_its_centre_from_the_other_view() -> None
     long[:41, 50:71] = True
     assert _complete(long, _ellipse(h, w, (40, 30), (10, 20))) \
         == pytest.approx(_part_of(long).uv_px)
+
+
+def test_a_slanting_blob_cut_in_one_view_takes_its_centre_across_the_cut_too() -> None:
+    # A hand slanting 30 deg from the vertical, seen whole in the other view (centre (40, 60))
+    # and with its centre at (70, 93) here, where the bottom border (v = 99) cuts off its lower
+    # 20 px. What is left leans towards its top end's side: its centroid lies 3-4 px off the
+    # centre in u, 40-80 mm of depth across a stereo pair. Along the cut and across it the fixed
+    # centre is within a pixel; the same mirrored in v (the top border), and transposed (the
+    # right border cutting a hand slanting from the horizontal).
+    h, w = 100, 120
+    other = _ellipse(h, w, (40, 60), (10, 28), 30.0)
+    this = _ellipse(h, w, (70, 93), (10, 28), 30.0)
+    centroid = _part_of(this).uv_px
+    assert abs(centroid[0] - 70.0) > 3.0 and abs(centroid[1] - 93.0) > 6.0
+    assert _complete(this, other) == pytest.approx([70.0, 93.0], abs=1.0)
+    assert _complete(this[::-1], other[::-1]) == pytest.approx([70.0, h - 1 - 93.0], abs=1.0)
+    wide = np.zeros((w, w), bool)
+    wide[:, :h] = this.T
+    wide_other = np.zeros((w, w), bool)
+    wide_other[:, :h] = other.T
+    assert _complete(wide[:, :h], wide_other[:, :h]) == pytest.approx([93.0, 70.0], abs=1.0)
+    # Cut across as well (a corner): each axis has only its own cut's fix, not the other's.
+    corner = _part_of(_ellipse(h, w, (112, 93), (10, 28), 30.0))
+    whole = _part_of(other)
+    along = [skin_blobs._centre_by_profile((corner.xs, corner.ys), corner.uv_px,
+                                           (whole.xs, whole.ys), whole.uv_px, a, True)[a]
+             for a in range(2)]
+    assert skin_blobs.complete_cut_centre(corner.uv_px, corner, whole.uv_px, whole, (w, h)) \
+        == pytest.approx(along)
 
 
 def test_a_blob_cut_alike_in_both_views_takes_its_centre_from_its_last_whole_self() -> None:
