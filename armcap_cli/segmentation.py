@@ -69,7 +69,6 @@ from armcap_cli.skin_blobs import (
     blob_cells_of,
     centre_below_hair,
     centre_from_free_edge,
-    centre_reach,
     complete_cut_centre,
     cut_alike,
     cut_sides,
@@ -146,9 +145,10 @@ class SegmentState:
     headless: int = 0    # frames in a row without a head pair (see `_BOX_RESET_MISSES`)
     # Per camera the hand's area (px) in the last frames it was a blob of its own.
     hand_areas: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
-    # Per camera (frame, `centre_reach`) of the last frame the hand's blob was whole: not cut
+    # Per camera (frame, centre, pixels) of the last frame the hand's blob was whole: not cut
     # by the image border, not on the face (see `remembered_cut_centre`).
-    hand_reach: tuple[tuple[int, np.ndarray] | None, tuple[int, np.ndarray] | None] = (None, None)
+    hand_whole: tuple[tuple[int, np.ndarray, BlobPart] | None,
+                      tuple[int, np.ndarray, BlobPart] | None] = (None, None)
     # Per camera where the face's skin lay in the last frame the views agreed on it (or, while
     # no agreement is recent, the last frame the hand was a blob of its own in both).
     face_shapes: tuple[FaceShape | None, FaceShape | None] = (None, None)
@@ -1115,7 +1115,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             # neither view shows its centre, but each did when it last saw the hand whole. A
             # centre beyond the border is followed, and not measured (easy 1713 frames 91-101:
             # a third of the hand in the images, its centroids' point 43 mm off).
-            done = [remembered_cut_centre(uv[c], part[c], state.hand_reach[c], frame, size)
+            done = [remembered_cut_centre(uv[c], part[c], state.hand_whole[c], frame, size)
                     for c in range(2)]
             if all(d is not None for d in done):
                 views = [replace(views[c], hand_px=done[c]) for c in range(2)]
@@ -1264,11 +1264,11 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         # the collar joined to it, would be taught as the face's colours.
         colours = _colours_learnt(colours, frames_bgr, backgrounds, blobs, head_idx, head_mm,
                                   hand_mm, changed, on_body, torsos, rig, seg)
-    hand_areas, hand_reach = state.hand_areas, list(state.hand_reach)
+    hand_areas, hand_whole = state.hand_areas, list(state.hand_whole)
     for c in range(2):
         part = parts[c][1]
         if not on_face and part is not None and not cut_sides(part, size).any():
-            hand_reach[c] = (frame, centre_reach(views[c].hand_px, part))
+            hand_whole[c] = (frame, np.array(views[c].hand_px, np.float64), part)
     if not on_face and min(hand_idx) >= 0:
         hand_areas = tuple((*h, float(v.hand_area_px))[-_HAND_AREA_HISTORY:]
                            for h, v in zip(state.hand_areas, views, strict=True))
@@ -1291,7 +1291,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                         head_frame=frame if np.all(np.isfinite(head_mm)) else state.head_frame,
                         skin_boxes=(boxes[0], boxes[1]), colours=(colours[0], colours[1]),
                         body_templates=(templates[0], templates[1]), headless=headless,
-                        hand_areas=hand_areas, hand_reach=(hand_reach[0], hand_reach[1]),
+                        hand_areas=hand_areas, hand_whole=(hand_whole[0], hand_whole[1]),
                         apart=last_apart)
     windows = tuple((head_win[c], hand_win[c]) for c in range(2))
     if hand_outside:

@@ -717,27 +717,44 @@ def centre_reach(uv_px: np.ndarray, part: BlobPart) -> np.ndarray:
     return np.array([uv_px[0] - e[0], uv_px[1] - e[1], e[2] - uv_px[0], e[3] - uv_px[1]])
 
 
-_REACH_MAX_AGE = 30   # frames a whole hand's `centre_reach` stands in for its cut part's
+_REACH_MAX_AGE = 30   # frames a whole hand stands in for its cut part (`remembered_cut_centre`)
+
+
+def _seen_share_shift(whole: BlobPart, axis: int, length_px: float, far: bool,
+                      across: int) -> float:
+    """How far the centroid of `whole` moves across (`across`) when only its `length_px` along
+    `axis` from its inner edge is left: the far (`far`) side or the near side cut away."""
+    along = (whole.xs, whole.ys)[axis].astype(np.float64)
+    e = whole.extent_px
+    seen = along <= e[axis] + length_px if far else along >= e[axis + 2] - length_px
+    if not seen.any() or seen.all():
+        return 0.0
+    a = (whole.xs, whole.ys)[across].astype(np.float64)
+    return float(a[seen].mean() - a.mean())
 
 
 def remembered_cut_centre(uv_px: np.ndarray, part: BlobPart,
-                          reach: tuple[int, np.ndarray] | None, frame: int,
+                          whole: tuple[int, np.ndarray, BlobPart] | None, frame: int,
                           image_size_px: tuple[int, int]) -> np.ndarray | None:
     """(2,) centre of a blob the image border cuts, from the same view's last whole one.
 
-    `reach` is (frame, `centre_reach`) of the last frame the view saw the blob whole. On each
+    `whole` is (frame, centre, pixels) of the last frame the view saw the blob whole. On each
     axis the border cuts on one side, the centre is as far from the blob's inner edge as it was
     then, if that is further out than `uv_px` (the border took something): possibly beyond the
-    border. None without a `reach` of at most `_REACH_MAX_AGE` frames before `frame`.
+    border. Across that axis the centroid of what is left lies off the centre where the object
+    slants; it moves as far as the whole one's would, cut to the same length from its inner
+    edge (standard 1714's right view: 4-6 px towards the wrist, 90-120 mm of depth). An axis the
+    border cuts too keeps its own. None without a `whole` of at most `_REACH_MAX_AGE` frames
+    before `frame`.
 
     The object must keep its size and turn little while it leaves the image; a hand leaving at
     arm's length mostly does. `complete_cut_centre` is what a blob cut in one view has instead
     (the other view sees it whole now), and one cut alike in both without this.
     """
-    if reach is None or frame - reach[0] > _REACH_MAX_AGE:
+    if whole is None or frame - whole[0] > _REACH_MAX_AGE:
         return None
     cut = cut_sides(part, image_size_px)
-    e, d = part.extent_px, reach[1]
+    e, d = part.extent_px, centre_reach(whole[1], whole[2])
     out = np.array(uv_px, np.float64)
     for a in range(2):
         if cut[a] == cut[a + 2]:
@@ -746,6 +763,9 @@ def remembered_cut_centre(uv_px: np.ndarray, part: BlobPart,
             out[a] = max(out[a], e[a] + d[a])
         else:
             out[a] = min(out[a], e[a + 2] - d[a + 2])
+        b = 1 - a
+        if not (cut[b] or cut[b + 2]):
+            out[b] -= _seen_share_shift(whole[2], a, e[a + 2] - e[a], bool(cut[a + 2]), b)
     return out
 
 

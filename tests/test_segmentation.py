@@ -1950,8 +1950,9 @@ def test_a_blob_cut_alike_in_both_views_takes_its_centre_from_its_last_whole_sel
     # the bottom border leaves its top 25 px: the centroid of that lies 17 px above the centre.
     h, w = 100, 120
     whole = _part_of(_ellipse(h, w, (60, 50), (12, 30)))
-    reach = (10, skin_blobs.centre_reach(whole.uv_px, whole))
-    assert reach[1] == pytest.approx([12.0, 30.0, 12.0, 30.0], abs=0.5)
+    assert skin_blobs.centre_reach(whole.uv_px, whole) == \
+        pytest.approx([12.0, 30.0, 12.0, 30.0], abs=0.5)
+    reach = (10, whole.uv_px, whole)
     low = _ellipse(h, w, (62, 105), (12, 30))     # its centre 6 px below the image
     cut = _part_of(low)
     assert skin_blobs.cut_sides(cut, (w, h)).tolist() == [False, False, False, True]
@@ -1968,14 +1969,20 @@ def test_a_blob_cut_alike_in_both_views_takes_its_centre_from_its_last_whole_sel
     left = _part_of(_ellipse(h, w, (-6, 50), (30, 12)))
     assert skin_blobs.cut_sides(left, (w, h)).tolist() == [True, False, False, False]
     assert skin_blobs.remembered_cut_centre(
-        left.uv_px, left, (10, skin_blobs.centre_reach(across.uv_px, across)), 14, (w, h)) == \
+        left.uv_px, left, (10, across.uv_px, across), 14, (w, h)) == \
         pytest.approx([-6.0, 50.0], abs=1.0)
+    # slanting 30 deg: the centroid of what is left lies 3-4 px off across the cut too
+    slant = _part_of(_ellipse(h, w, (60, 50), (10, 28), 30.0))
+    slant_cut = _part_of(_ellipse(h, w, (70, 93), (10, 28), 30.0))
+    assert abs(slant_cut.uv_px[0] - 70.0) > 3.0
+    assert skin_blobs.remembered_cut_centre(slant_cut.uv_px, slant_cut, (10, slant.uv_px, slant),
+                                            14, (w, h)) == pytest.approx([70.0, 93.0], abs=1.0)
     # too long ago, or nothing taken (a blob that only touches the border): no change
-    assert skin_blobs.remembered_cut_centre(cut.uv_px, cut, (10, reach[1]), 41, (w, h)) is None
+    assert skin_blobs.remembered_cut_centre(cut.uv_px, cut, reach, 41, (w, h)) is None
     assert skin_blobs.remembered_cut_centre(cut.uv_px, cut, None, 14, (w, h)) is None
-    short = (10, np.array([12.0, 5.0, 12.0, 5.0]))
-    assert skin_blobs.remembered_cut_centre(cut.uv_px, cut, short, 14, (w, h)) == \
-        pytest.approx(cut.uv_px)
+    small = _part_of(_ellipse(h, w, (60, 50), (12, 5), 30.0))
+    assert skin_blobs.remembered_cut_centre(cut.uv_px, cut, (10, small.uv_px, small), 14,
+                                            (w, h)) == pytest.approx(cut.uv_px)
     # both views cut at the bottom are alike; the bottom in one and the top in the other not
     assert skin_blobs.cut_alike(cut, cut, (w, h))
     assert not skin_blobs.cut_alike(cut, flipped, (w, h))
