@@ -77,6 +77,7 @@ from armcap_cli.skin_blobs import (
     hand_outline_centre,
     in_image,
     measure_part,
+    no_brighter_than,
     pieces,
     remembered_cut_centre,
     shape_fits,
@@ -276,6 +277,12 @@ def _torso_support(head_mm: np.ndarray, subject: Subject, rig: StereoRig,
 # and how far it may be at all (a head moves little within `_AGREED_MAX_AGE` frames).
 _HEAD_PRIOR_MM = 100.0
 _HEAD_GATE_MM = 250.0
+# The head's centre leaves out pixels brighter than this x the head blob's median R+G+B: a pale
+# skin-coloured wall's specks around the head (`no_brighter_than`). A lit face's own highlights
+# stay under it: over the 72 sessions measured (every 30th frame, downsample 8) it moved only
+# heads with such a ring, hard 1733's 3.8 px and standard 1720's 2.1 px nearer the face's own
+# centre in v, and the rest by at most 0.1 px.
+_FACE_MAX_RELATIVE_INTENSITY = 1.8
 # ... once the two views have agreed on the head in this many frames.
 _PRIOR_MIN_AGREED = 10
 # Before that, the last head seen is the prior for this many frames.
@@ -1092,9 +1099,12 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         head_part, hand_part = parts[c]
         h_uv, h_area = (head_part.uv_px, head_part.area_px) if head_part else \
             (np.full(2, np.nan), np.nan)
-        if head_part and seg.skin.hair_relative_intensity > 0:
-            h_uv = centre_below_hair(head_part, blobs[c].intensity,
-                                     darker_than=seg.skin.hair_relative_intensity)
+        if head_part:
+            face = no_brighter_than(head_part, blobs[c].intensity, _FACE_MAX_RELATIVE_INTENSITY)
+            h_uv = face.uv_px
+            if seg.skin.hair_relative_intensity > 0:
+                h_uv = centre_below_hair(face, blobs[c].intensity,
+                                         darker_than=seg.skin.hair_relative_intensity)
         d_uv, d_area = (hand_part.uv_px, hand_part.area_px) if hand_part else \
             (np.full(2, np.nan), np.nan)
         if hand_part and seg.hand_centre == "outline":

@@ -334,6 +334,23 @@ def centre_below_hair(part: BlobPart, intensity: np.ndarray, *, darker_than: flo
     return np.array([part.xs[keep].mean(), part.ys[keep].mean()])
 
 
+def no_brighter_than(part: BlobPart, intensity: np.ndarray, times: float) -> BlobPart:
+    """The part less its pixels brighter (R+G+B, `intensity`) than `times` x its median; the
+    part itself where that leaves nothing out, or nothing.
+
+    A pale wall of skin chromaticity behind the head is speckled with skin pixels wherever the
+    camera's noise lifts it over the room's own mask, and at downsample 8 the head's coarse
+    cells hold a ring of them around it, twice as bright as the face (hard 1733: the head 5 px
+    high in both views, and the band of hair on top not found under them)."""
+    if part.ys.size == 0:
+        return part
+    lum = intensity[part.ys, part.xs]
+    keep = lum <= times * float(np.median(lum))
+    if keep.all() or not keep.any():
+        return part
+    return pixels_part(part.xs[keep], part.ys[keep])
+
+
 def pixels_part(xs: np.ndarray, ys: np.ndarray) -> BlobPart:
     """The `BlobPart` of a non-empty set of full-resolution pixels."""
     return BlobPart(xs, ys, np.array([xs.mean(), ys.mean()]), float(xs.size),

@@ -1437,6 +1437,31 @@ def test_a_band_of_skin_coloured_hair_on_top_of_the_face_leaves_its_centre() -> 
         pytest.approx(part3.uv_px)
 
 
+def test_a_pale_walls_specks_around_the_head_leave_its_centre_and_its_hair_band() -> None:
+    # Hard 1733 at downsample 8: a pale wall of skin chromaticity, twice as bright as the face,
+    # is speckled with skin pixels around the head, and the head's coarse cells hold those above
+    # its band of hair: the centre rises, and the band is not found under them (its first rows
+    # are bright). Without the specks both are the face's own; a lit cheek at 1.5 x stays.
+    mask = np.zeros((70, 50), bool)
+    mask[14:66, 10:40] = True                    # hair rows 14-25, the face 26-65
+    lum = np.full((70, 50), 400.0, np.float32)
+    lum[14:26] = 220.0
+    lum[26:66, 30:40] = 600.0                    # a lit cheek
+    specks = np.zeros_like(mask)
+    specks[2:14, 8:42:3] = True
+    lum[specks] = 850.0
+    ys, xs = np.nonzero(mask | specks)
+    part = skin_blobs.pixels_part(xs.astype(np.int64), ys.astype(np.int64))
+    assert skin_blobs.centre_below_hair(part, lum, darker_than=0.75)[1] < 45.5 - 8.0
+    face = skin_blobs.no_brighter_than(part, lum, 1.8)
+    assert face.area_px == mask.sum()
+    assert skin_blobs.centre_below_hair(face, lum, darker_than=0.75) == \
+        pytest.approx([24.5, 45.5])                  # rows 26-65, the cheek kept
+    # Nothing brighter: the part itself.
+    own = skin_blobs.pixels_part(*[a.astype(np.int64) for a in np.nonzero(mask.T)])
+    assert skin_blobs.no_brighter_than(own, lum, 1.8) is own
+
+
 def test_relative_intensity_drops_dark_hair_from_the_centroid() -> None:
     mask = np.ones((40, 40), bool)
     lum = np.full((40, 40), 400.0, np.float32)
