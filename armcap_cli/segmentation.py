@@ -595,6 +595,19 @@ def _larger_than_usual(area_px: float, history: tuple[float, ...]) -> bool:
     return area_px > _HAND_AREA_FACTOR * max(float(np.median(history)), history[-1])
 
 
+def _apart_from_face(off_face: SkinBlobs, index: int, blobs: SkinBlobs, face_index: int
+                     ) -> bool:
+    """Is blob `index` of the blobs left with the face taken out (`blobs_off_the_face`) one that
+    lay apart from the face (`face_index` of `blobs`) before: no coarse cell of it on or next to
+    the face's? Then it is no piece split off the face, nor hair over it, and it is whole
+    whatever its area: a hand that turns towards the camera while it is on one view's face
+    grows there, and is more than twice its last area apart when the other view still sees it
+    on the face (hard 1715 frames 55-56 at 8: 1675 px, its last 788 from 13 frames before)."""
+    if face_index < 0:
+        return False
+    return not (blob_cells_of(off_face, index) & blob_cells_of(blobs, face_index, grow=1)).any()
+
+
 def _whole_hand(blobs: SkinBlobs, index: int, history: tuple[float, ...],
                 foreground: np.ndarray, seg: SegmentSettings) -> bool:
     """Is blob `index` a whole hand: are its skin pixels of the usual area, or its outline
@@ -1076,7 +1089,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             # or hair left over above the face is no hand; a hand partly hidden by the face is
             # whole where its own outline is.
             if min(si, sj) >= 0 and all(
-                    _whole_hand(b, k, h, f, seg) and _lit_as_face(b, k, fb, fk, seg)
+                    (_apart_from_face(b, k, fb, fk) or _whole_hand(b, k, h, f, seg))
+                    and _lit_as_face(b, k, fb, fk, seg)
                     for b, k, h, f, fb, fk in zip(off_face, (si, sj), state.hand_areas, fg,
                                                   blobs, head_idx, strict=True)):
                 hand_blobs, di, dj, on_face = off_face, si, sj, True

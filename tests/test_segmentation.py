@@ -1437,6 +1437,29 @@ def test_a_band_of_skin_coloured_hair_on_top_of_the_face_leaves_its_centre() -> 
         pytest.approx(part3.uv_px)
 
 
+def test_a_hand_apart_from_the_face_is_whole_whatever_its_area() -> None:
+    # With the face taken out, a hand that lay apart from the face before is no piece of it
+    # (hard 1715 frame 55: grown to 2.1 x its last area while the other view saw it on the
+    # face). One that was a blob with the face (touching it) is not known to be whole, nor is
+    # anything where no face was found.
+    mask = np.zeros((120, 200), bool)
+    mask[16:80, 40:88] = True                    # the face
+    mask[40:72, 120:152] = True                  # a hand, two cells clear of it at 8
+    mask[50:78, 88:104] = True                   # another, touching the face's side
+    blobs = skin_blobs.find_blobs(mask, downsample=8)
+    face = skin_blobs.blob_at(blobs, np.array([60.0, 40.0]))
+    assert skin_blobs.blob_at(blobs, np.array([95.0, 60.0])) == face
+    off = mask.copy()
+    off[16:80, 40:88] = False                    # the face taken out
+    off_blobs = skin_blobs.find_blobs(off, downsample=8)
+    apart = skin_blobs.blob_at(off_blobs, np.array([135.0, 55.0]))
+    touching = skin_blobs.blob_at(off_blobs, np.array([95.0, 60.0]))
+    assert min(apart, touching) >= 0 and apart != touching
+    assert segmentation._apart_from_face(off_blobs, apart, blobs, face)
+    assert not segmentation._apart_from_face(off_blobs, touching, blobs, face)
+    assert not segmentation._apart_from_face(off_blobs, apart, blobs, -1)
+
+
 def test_a_pale_walls_specks_around_the_head_leave_its_centre_and_its_hair_band() -> None:
     # Hard 1733 at downsample 8: a pale wall of skin chromaticity, twice as bright as the face,
     # is speckled with skin pixels around the head, and the head's coarse cells hold those above
