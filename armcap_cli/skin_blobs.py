@@ -685,10 +685,17 @@ def _centre_by_profile(cut_xy: tuple[np.ndarray, np.ndarray], cut_centre: np.nda
     out = np.array(cut_centre, np.float64)
     out[axis] = s * (lo + s * float(other_centre[axis]) - olo - shift)
     seen = (ou - olo >= shift) & (ou - olo < p.size + shift)   # what this view sees of it
-    if seen.any():
-        b = 1 - axis
-        out[b] += float(np.mean(other_xy[b])) - float(np.mean(np.asarray(other_xy[b])[seen]))
+    out[1 - axis] -= _seen_shift(other_xy[1 - axis], seen)
     return out
+
+
+def _seen_shift(coords: np.ndarray, seen: np.ndarray) -> float:
+    """How far the centroid of `coords` (N,) moves when only the `seen` (N,) bool of them are
+    left; 0 where that is none or all of them."""
+    if not seen.any() or seen.all():
+        return 0.0
+    c = np.asarray(coords, np.float64)
+    return float(c[seen].mean() - c.mean())
 
 
 # The percentile of a blob's pixel columns taken as its edge: a speck of noise is no edge.
@@ -741,13 +748,10 @@ def _seen_share_shift(whole: BlobPart, axis: int, length_px: float, far: bool,
                       across: int) -> float:
     """How far the centroid of `whole` moves across (`across`) when only its `length_px` along
     `axis` from its inner edge is left: the far (`far`) side or the near side cut away."""
-    along = (whole.xs, whole.ys)[axis].astype(np.float64)
+    along = (whole.xs, whole.ys)[axis]
     e = whole.extent_px
     seen = along <= e[axis] + length_px if far else along >= e[axis + 2] - length_px
-    if not seen.any() or seen.all():
-        return 0.0
-    a = (whole.xs, whole.ys)[across].astype(np.float64)
-    return float(a[seen].mean() - a.mean())
+    return _seen_shift((whole.xs, whole.ys)[across], seen)
 
 
 def remembered_cut_centre(uv_px: np.ndarray, part: BlobPart,
@@ -811,13 +815,12 @@ def complete_cut_centre(uv_px: np.ndarray, part: BlobPart, other_uv_px: np.ndarr
     inner edge: both then name the same point of the hand, a little inside its centre. An axis
     cut on opposite sides in the two views keeps both.
     """
-    w, h = image_size_px
     out = np.array(uv_px, np.float64)
-    size = (w, h)
     extent, other_extent = part.extent_px, other_part.extent_px
+    cut, other_cut = cut_sides(part, image_size_px), cut_sides(other_part, image_size_px)
     for a in range(2):
-        lo, hi = extent[a] <= 0, extent[a + 2] >= size[a] - 1
-        other_lo, other_hi = other_extent[a] <= 0, other_extent[a + 2] >= size[a] - 1
+        lo, hi = cut[a], cut[a + 2]
+        other_lo, other_hi = other_cut[a], other_cut[a + 2]
         if lo == hi or ((other_lo or other_hi) and (other_lo, other_hi) != (lo, hi)):
             continue
         if extent[a + 2] - extent[a] >= other_extent[a + 2] - other_extent[a]:
@@ -829,8 +832,7 @@ def complete_cut_centre(uv_px: np.ndarray, part: BlobPart, other_uv_px: np.ndarr
                                         np.asarray(other_uv_px, np.float64), a, hi)
             out[a] = centre[a]
             b = 1 - a
-            if not (extent[b] <= 0 or extent[b + 2] >= size[b] - 1 or other_extent[b] <= 0
-                    or other_extent[b + 2] >= size[b] - 1):
+            if not (cut[b] or cut[b + 2] or other_cut[b] or other_cut[b + 2]):
                 out[b] = centre[b]   # not cut across: the slant's offset too
         elif hi:
             out[a] = extent[a] + (other_uv_px[a] - other_extent[a])

@@ -362,10 +362,15 @@ def frame_candidates(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np
                      ) -> Candidates:
     """Elbow circle, Table 1 and collision constraints, and equation 13 for every legal alpha;
     near full reach, of the circle whose best match is best (see `frame_candidate_layers`)."""
-    best = None
-    for cand in frame_candidate_layers(frame, time_s, head_mm, hand_mm, silhouettes, rig,
-                                       subject, settings, grey=grey):
-        if best is None or _better(cand, best, settings):
+    return _best_layer(frame_candidate_layers(frame, time_s, head_mm, hand_mm, silhouettes,
+                                              rig, subject, settings, grey=grey), settings)
+
+
+def _best_layer(layers: list[Candidates], settings: TrackSettings) -> Candidates:
+    """Of a frame's circles (`frame_candidate_layers`), the one whose best match is best."""
+    best = layers[0]
+    for cand in layers[1:]:
+        if _better(cand, best, settings):
             best = cand
     return best
 
@@ -420,14 +425,7 @@ def frame_candidates_by_sag(frame: int, time_s: float, head_mm: np.ndarray, hand
     computed once (`clothes_fit`'s estimate tries six)."""
     layers = _candidate_layers(frame, time_s, head_mm, hand_mm, silhouettes, rig, subject,
                                settings, tuple(sags_mm), grey)
-    out = []
-    for k in range(len(sags_mm)):
-        best = None
-        for layer in layers:
-            if best is None or _better(layer[k], best, settings):
-                best = layer[k]
-        out.append(best)
-    return out
+    return [_best_layer([layer[k] for layer in layers], settings) for k in range(len(sags_mm))]
 
 
 def _candidate_layers(frame: int, time_s: float, head_mm: np.ndarray, hand_mm: np.ndarray,
