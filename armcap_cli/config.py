@@ -130,6 +130,7 @@ class SegmentSettings:
     forget_after_misses: int = _spec("a whole number >= 1", 1, None)
     pair_max_reproj_px: float = _positive("length in px")
     min_torso_support: float = _spec("a fraction in [0, 1]", 0.0, 1.0)
+    min_face_share: float = _spec("a fraction in [0, 1]", 0.0, 1.0)
     reach_tolerance_mm: float = _spec("a length in mm >= 0", 0.0, None)
     background_threshold: float = _positive("difference in grey levels")
     skin_change_threshold: float = _positive("difference in grey levels")

@@ -9,8 +9,9 @@ areas and shape (`face_memory`). The debug picture and the blobs.csv rows are he
 
 Identification uses both views at once: a head or hand hypothesis is a pair of blobs (left,
 right), triangulated. A pair must reproject within `segment.pair_max_reproj_px`; a head must sit
-on foreground where the body model puts the torso; a hand must lie within arm's reach of the
-shoulder the body model derives from the head. Wall patches are far behind the subject, so they
+on foreground where the body model puts the torso and, found afresh, cover a face's share of the
+head's front (`segment.min_face_share`); a hand must lie within arm's reach of the shoulder the
+body model derives from the head. Wall patches are far behind the subject, so they
 fail the reach and torso tests in 3-D even where their image size or shape would pass.
 """
 
@@ -41,6 +42,7 @@ from armcap_cli.face_memory import (
     face_hidden_more,
     face_shape,
     face_shape_mask,
+    face_share,
     faces_agree,
     faces_off_usual,
     off_usual,
@@ -349,9 +351,16 @@ def _head_pair(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
     if prior_mm is not None:
         away = np.linalg.norm(tri.points_mm - prior_mm, axis=-1)
         ok &= away <= _HEAD_GATE_MM
+    tracked = windows[0][0] is not None or windows[1][0] is not None
+    if not tracked and prior_mm is None and seg.min_face_share > 0:
+        # Found afresh, a head must be face-sized: a hand raised above a face hidden in one
+        # view is otherwise the only pair, and "the larger, upper blob".
+        front = 2.0 * subject.head.radii_mm[0] * subject.head.height_mm
+        for n in np.flatnonzero(ok):
+            ok[n] = face_share(blobs[0].areas_px[i[n]], blobs[1].areas_px[j[n]],
+                               tri.points_mm[n], rig, front) >= seg.min_face_share
     if not ok.any():
         return -1, -1, np.full(3, np.nan)
-    tracked = windows[0][0] is not None or windows[1][0] is not None
     if tracked:
         cost = _window_cost(uv_l, windows[0]) + _window_cost(uv_r, windows[1])
     else:

@@ -37,6 +37,16 @@ WALL_BGR = (180, 175, 170)   # grey
 STRIPE_BGR = (126, 132, 207)  # r 0.445, g 0.284: a sleeve's skin-coloured stripe, 0.027 off in g
 
 
+@pytest.fixture(scope="module")
+def settings(settings):
+    """The default settings without the face-sized gate (`segment.min_face_share` 0). The scenes
+    here paint faces about 80 mm across (a radius of 16-18 px at 1.8 m), 0.10-0.16 of the head's
+    front, a fifth of a real face's skin: small enough to keep the geometry of hands, sleeves and
+    faces easy to set up, too small for the gate.
+    `test_a_head_found_afresh_must_be_the_size_of_a_face` paints real-sized ones with it on."""
+    return replace(settings, segment=replace(settings.segment, min_face_share=0.0))
+
+
 def _image(h: int, w: int, bgr=WALL_BGR) -> np.ndarray:
     return np.full((h, w, 3), bgr, np.uint8)
 
@@ -305,6 +315,68 @@ def test_a_hand_raised_above_a_hidden_face_is_not_taken_for_the_head(settings, r
     # Nothing near the prior in either view: no head at all, rather than the hand.
     blobs = _disc_blobs(rig, {"left": [hand], "right": [hand]})
     assert segmentation._choose_head(blobs, windows, rig, fg, seg, subject, prior)[:2] == (-1, -1)
+
+
+def _ellipse_blobs(rig, parts_mm: dict[str, list[tuple[np.ndarray, float, float]]]):
+    """Per camera, SkinBlobs of skin ellipses (point, mm across, mm down) drawn at the points'
+    projections, as large as each camera sees them there."""
+    import cv2
+
+    out = []
+    for cam in segmentation.CAMERAS:
+        camera, mask = rig.camera(cam), np.zeros((480, 640), np.uint8)
+        for X, across_mm, down_mm in parts_mm[cam]:
+            u, v = camera.project(np.asarray(X, float)[None])[0]
+            axes = (_seen_px(camera, X, across_mm / 2)[0], _seen_px(camera, X, down_mm / 2)[1])
+            cv2.ellipse(mask, (int(round(u)), int(round(v))), axes, 0, 0, 360, 1, -1)
+        out.append(skin_blobs.find_blobs(mask.astype(bool), downsample=8))
+    return tuple(out)
+
+
+def test_a_head_found_afresh_must_be_the_size_of_a_face(settings, rig) -> None:
+    # The scene above with a real face's skin (150 x 190 mm: 0.61 of the head cylinder's
+    # 160 x 230 mm front) and a real hand's (80 x 100 mm: 0.17), under the default gate.
+    seg = config_mod.load_config().settings.segment
+    subject = settings.subject
+    assert seg.min_face_share == pytest.approx(0.35)
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [60.0, -300.0, -80.0]
+    face, palm = (head, 150.0, 190.0), (hand, 80.0, 100.0)
+    fg = (np.ones((480, 640), bool), np.ones((480, 640), bool))
+    windows = ((None, np.inf), (None, np.inf))
+    front = 2.0 * subject.head.radii_mm[0] * subject.head.height_mm
+    assert front == pytest.approx(160.0 * 230.0)
+
+    def share(blobs, X):
+        k = [skin_blobs.blob_at(b, rig.camera(cam).project(X[None])[0])
+             for b, cam in zip(blobs, segmentation.CAMERAS, strict=True)]
+        return face_memory.face_share(blobs[0].areas_px[k[0]], blobs[1].areas_px[k[1]], X, rig,
+                                      front)
+
+    # Both faces seen: a pair's share is its skin over the front, whatever each camera's focal
+    # length (the coarse cells lose a little of the small hand's rim), and the face is the head.
+    blobs = _ellipse_blobs(rig, {"left": [face, palm], "right": [face, palm]})
+    assert share(blobs, head) == pytest.approx(np.pi * 75 * 95 / front, rel=0.05)
+    assert share(blobs, hand) == pytest.approx(np.pi * 40 * 50 / front, rel=0.12)
+    i, j, X = segmentation._choose_head(blobs, windows, rig, fg, seg, subject)
+    assert i >= 0 and j >= 0 and np.linalg.norm(X - head) < 30.0
+    # The arm hides the right view's face: the hand is the only pair, and no head.
+    blobs = _ellipse_blobs(rig, {"left": [face, palm], "right": [palm]})
+    assert segmentation._choose_head(blobs, windows, rig, fg, seg, subject)[:2] == (-1, -1)
+    # Without the gate it is the head (as in the scene above), and so it is with a prior near
+    # it: the gate is for a head found afresh only.
+    off = replace(seg, min_face_share=0.0)
+    X = segmentation._choose_head(blobs, windows, rig, fg, off, subject)[2]
+    assert np.linalg.norm(X - hand) < 30.0
+    X = segmentation._choose_head(blobs, windows, rig, fg, seg, subject, hand + 20.0)[2]
+    assert np.linalg.norm(X - hand) < 30.0
+    # A face half hidden in both views (0.3) is no head found afresh either; one a third
+    # with a third less skin (0.41) is.
+    for scale, found in ((0.7, False), (0.82, True)):
+        small = (head, 150.0 * scale, 190.0 * scale)
+        blobs = _ellipse_blobs(rig, {"left": [small, palm], "right": [small, palm]})
+        i, j, X = segmentation._choose_head(blobs, windows, rig, fg, seg, subject)
+        assert (i >= 0 and np.linalg.norm(X - head) < 30.0) if found else i < 0
 
 
 def _seen_px(camera, point_mm, size_mm: float) -> tuple[int, int]:
@@ -2258,7 +2330,8 @@ def test_debug_frame_writes_the_picture(tmp_path) -> None:
 def test_settings_schema_knows_the_new_keys() -> None:
     keys = config_mod.known_keys()
     for k in ("segment.open_cells", "segment.pair_max_reproj_px", "segment.reach_tolerance_mm",
-              "segment.min_torso_support", "segment.skin.min_relative_intensity",
+              "segment.min_torso_support", "segment.min_face_share",
+              "segment.skin.min_relative_intensity",
               "segment.skin_change_threshold", "segment.skin_change_noise_factor",
               "segment.skin.balance_cameras",
               "segment.skin.balance_max_gain", "segment.skin.adapt_to_face",
