@@ -42,12 +42,42 @@ def _values(silhouette: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.where(silhouette == SIL_BODY, np.float32(BODY_VALUE), arm), arm
 
 
+def _legal_arm(S: np.ndarray, H: np.ndarray, head_mm: np.ndarray, subject: Subject,
+               limits: AngleLimits, alphas: np.ndarray, slack_mm: float
+               ) -> tuple[np.ndarray, np.ndarray] | None:
+    """(legal elbows (M, 3), the hand point they reach), None if there are none: the poses to
+    H, or, where none is legal and H lies within `slack_mm` of the arm's full reach (either
+    side), those to the point `slack_mm` short of full reach on SH. An arm at full reach is one
+    straight pose, and noise in S and H as large as the reach test lets pass (`slack_mm`) can
+    put it into the torso (hard 1742: the arm hanging straight down in front of the body, 10
+    mm beyond reach, the upper arm through the torso's edge); bent by as much, it passes."""
+    full = subject.upper_arm_mm + subject.forearm_mm
+    d = float(np.linalg.norm(H - S))
+    targets = [H]
+    if slack_mm > 0 and full - slack_mm < d <= full + slack_mm:
+        targets.append(S + (H - S) * ((full - slack_mm) / d))
+    for target in targets:
+        circle = tracking.elbow_circle(S, target, upper_arm_mm=subject.upper_arm_mm,
+                                       forearm_mm=subject.forearm_mm)
+        if circle is None:
+            continue
+        E = tracking.circle_points(circle, alphas)
+        Sb, Hb = np.broadcast_to(S, E.shape), np.broadcast_to(target, E.shape)
+        legal = body.within_limits(body.joints_to_angles(Sb, E, Hb), limits) \
+            & ~body.arm_collides(Sb, E, Hb, head_mm, subject, step_mm=_COLLISION_STEP_MM)
+        if legal.any():
+            return E[legal], target
+    return None
+
+
 def arm_end_scores(shoulder_mm: np.ndarray, hands_mm: np.ndarray, head_mm: np.ndarray,
                    silhouettes: tuple[np.ndarray, np.ndarray], rig: StereoRig,
-                   subject: Subject, limits: AngleLimits) -> np.ndarray:
+                   subject: Subject, limits: AngleLimits, *, slack_mm: float = 0.0
+                   ) -> np.ndarray:
     """(N,) how well each hand point ends an arm: the best over legal elbows of the mean
     silhouette value along the synthesised arm less the arm silhouette's share beyond the hand,
-    averaged over both views; NaN where no legal pose reaches it.
+    averaged over both views; NaN where no legal pose reaches it (nor, at full reach, one that
+    bends by `slack_mm`: `_legal_arm`).
 
     Parameters
     ----------
@@ -67,21 +97,14 @@ def arm_end_scores(shoulder_mm: np.ndarray, hands_mm: np.ndarray, head_mm: np.nd
     for k, H in enumerate(hands):
         if not np.all(np.isfinite(H)):
             continue
-        circle = tracking.elbow_circle(S, H, upper_arm_mm=subject.upper_arm_mm,
-                                       forearm_mm=subject.forearm_mm)
-        if circle is None:
+        arm = _legal_arm(S, H, head_mm, subject, limits, alphas, slack_mm)
+        if arm is None:
             continue
-        E = tracking.circle_points(circle, alphas)
-        Sb, Hb = np.broadcast_to(S, E.shape), np.broadcast_to(H, E.shape)
-        legal = body.within_limits(body.joints_to_angles(Sb, E, Hb), limits) \
-            & ~body.arm_collides(Sb, E, Hb, head_mm, subject, step_mm=_COLLISION_STEP_MM)
-        if not legal.any():
-            continue
-        E = E[legal]
-        along = body.arm_samples(S, E, H, _SAMPLES_PER_SEGMENT)
-        fore = H - E
+        E, reached = arm
+        along = body.arm_samples(S, E, reached, _SAMPLES_PER_SEGMENT)
+        fore = reached - E
         fore /= np.maximum(np.linalg.norm(fore, axis=1, keepdims=True), 1e-9)
-        beyond = H + fore[:, None, :] * t[None, :, None]
+        beyond = H + fore[:, None, :] * t[None, :, None]   # beyond the hand seen
         score = np.zeros(len(E))
         for cam, (v_along, v_beyond) in zip(CAMERAS, values, strict=True):
             camera = rig.camera(cam)

@@ -911,7 +911,7 @@ def _arm_end_test(head_mm: np.ndarray, fg: tuple[np.ndarray, np.ndarray], rig: S
                             for f, cam in zip(fg, CAMERAS, strict=True))
             points = np.asarray(hands_mm, np.float64).reshape(-1, 3)[new]
             scores = arm_end.arm_end_scores(shoulder, points, head_mm, (sils[0], sils[1]), rig,
-                                            subject, limits)
+                                            subject, limits, slack_mm=seg.reach_tolerance_mm)
             scored.update((keys[k], float(v)) for k, v in zip(new, scores, strict=True))
         out = np.array([scored[key] for key in keys])
         return out if unreachable_is_no_hand else np.nan_to_num(out, nan=0.0)

@@ -101,3 +101,25 @@ def test_only_arm_pixels_beyond_the_hand_count_against_it(rig) -> None:
         for s in (on_body, on_arm))
     assert body_score >= 0.5
     assert arm_score < body_score - 0.3
+
+
+def test_a_hand_measured_just_beyond_full_reach_ends_an_arm_bent_within_the_slack(rig) -> None:
+    # The arm across the front of the body, the elbow bent 25 deg; noise in the shoulder and
+    # the hand puts the hand 10 mm beyond the arm's full reach, where the only pose, the
+    # straight arm, runs into the torso. Within the reach test's slack the arm may bend, as
+    # the real one does; farther out, no arm reaches.
+    E, H = _pose(140, 115, 25, -90)
+    assert body.within_limits(body.joints_to_angles(SHOULDER, E, H), LIMITS)
+    assert not body.arm_collides(SHOULDER, E, H, HEAD, SUBJECT, step_mm=20.0)
+    full = SUBJECT.upper_arm_mm + SUBJECT.forearm_mm
+    out = (H - SHOULDER) / np.linalg.norm(H - SHOULDER)
+    beyond, far = SHOULDER + (full + 10.0) * out, SHOULDER + (full + 60.0) * out
+    sils = _silhouettes(rig, E, H)
+
+    def scores(slack_mm):
+        return arm_end.arm_end_scores(SHOULDER, np.stack([beyond, far]), HEAD, sils, rig,
+                                      SUBJECT, LIMITS, slack_mm=slack_mm)
+
+    assert np.all(np.isnan(scores(0.0)))
+    bent, too_far = scores(50.0)
+    assert bent >= arm_end.BODY_VALUE and np.isnan(too_far)   # over the body: 0.5 at best
