@@ -49,8 +49,8 @@ def _legal_arm(S: np.ndarray, H: np.ndarray, head_mm: np.ndarray, subject: Subje
     H, or, where none is legal and H lies within `slack_mm` of the arm's full reach (either
     side), those to the point `slack_mm` short of full reach on SH. An arm at full reach is one
     straight pose, and noise in S and H as large as the reach test lets pass (`slack_mm`) can
-    put it into the torso (hard 1742: the arm hanging straight down in front of the body, 10
-    mm beyond reach, the upper arm through the torso's edge); bent by as much, it passes."""
+    put it into the torso (hard 1742: the arm hanging straight down across the body, 6 mm
+    beyond reach, the upper arm through the torso's edge); bent by as much, it passes."""
     full = subject.upper_arm_mm + subject.forearm_mm
     d = float(np.linalg.norm(H - S))
     targets = [H]

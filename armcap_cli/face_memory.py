@@ -79,9 +79,9 @@ def area_ratio(area_left_px: float, area_right_px: float, head_mm: np.ndarray,
 def face_share(area_left_px: float, area_right_px: float, head_mm: np.ndarray,
                rig: StereoRig, front_mm2: float) -> float:
     """How much of a head's front (`front_mm2`, in mm^2) a face pair's skin covers at `head_mm`:
-    each view's area in mm^2 there, their geometric mean over `front_mm2`. About 0.7 for a
-    whole face over the head cylinder's front (2 x its x-radius x its height); a hand, seen as
-    the camera sees a hand, covers far less."""
+    each view's area in mm^2 there, their geometric mean over `front_mm2`. Of the head
+    cylinder's front (2 x its x-radius x its height), whole faces cover 0.55-1.0 and hands
+    0.13-0.39 (`segment.min_face_share`)."""
     scale = np.prod(view_scales(head_mm, rig), axis=1)   # px per mm^2, per view
     return float(np.sqrt(area_left_px / scale[0] * area_right_px / scale[1]) / front_mm2)
 

@@ -353,8 +353,8 @@ def _head_pair(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
         ok &= away <= _HEAD_GATE_MM
     tracked = windows[0][0] is not None or windows[1][0] is not None
     if not tracked and prior_mm is None and seg.min_face_share > 0:
-        # Found afresh, a head must be face-sized: a hand raised above a face hidden in one
-        # view is otherwise the only pair, and "the larger, upper blob".
+        # Found afresh, a head must be face-sized: a hand raised above a face the arm hides
+        # is otherwise the only pair, and so "the larger, upper blob" (hard 1736).
         front = 2.0 * subject.head.radii_mm[0] * subject.head.height_mm
         for n in np.flatnonzero(ok):
             ok[n] = face_share(blobs[0].areas_px[i[n]], blobs[1].areas_px[j[n]],
