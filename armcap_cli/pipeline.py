@@ -7,6 +7,7 @@ stage by stage, writes artefacts through `outputs` (never half-written) and retu
 from __future__ import annotations
 
 import sys
+import warnings
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import TypeVar
@@ -237,6 +238,13 @@ def run_segment(session_path: Path, *, out: Path | None = None, config_file: Pat
                     seg_mod.debug_picture(frames, result, settings=s.segment))
     write_config_used(out_dir, resolved)
     n = len(source)
+    if n and counts.get("no_head", 0) == n:
+        sk = s.segment.skin
+        warnings.warn(f"{session.root}: no frame has a head in both views. Is the face hidden, or "
+                      f"is its colour outside segment.skin's box (r {sk.r_min}..{sk.r_max}, g "
+                      f"{sk.g_min}..{sk.g_max})? `armcap segment {session.root} --debug-frame 0` "
+                      "shows the skin mask and the blobs; a coarser segment.downsample joins a "
+                      "face that is skin in a speckle.", stacklevel=2)
     line = (f"segmented: {counts.get('ok', 0)} of {n} frames with head and hand in both views, "
             f"commonest failure {_commonest(counts, 'ok')} -> {seg_dir}/")
     return line + (f"\ndebug picture: {debug_path}" if debug_path else "")

@@ -2286,6 +2286,35 @@ def test_a_frame_without_skin_gets_statuses_and_the_run_goes_on(tmp_path) -> Non
     assert len(sil) == 4 and not sil.mask(2, "right").any()
 
 
+def test_a_session_without_a_head_in_any_frame_is_warned_of_on_stderr(tmp_path) -> None:
+    # Every frame the empty room: the run succeeds and marks them, and says on stderr what to
+    # look at; one frame with a head is no reason to warn.
+    import warnings
+
+    root = _tiny_session(tmp_path)
+    for k in (0, 1, 2):
+        for cam in ("left", "right"):
+            shutil.copy(root / "background" / f"{cam}.jpg",
+                        root / "frames" / cam / f"{k:06d}.jpg")
+    with warnings.catch_warnings():   # the CLI prints warnings itself as "Warning: ..."
+        warnings.simplefilter("always")
+        result = CliRunner().invoke(main, ["segment", str(root)])
+    assert result.exit_code == 0, result.output
+    assert "segmented: 1 of 4 frames" in result.stdout and "Warning" not in result.output
+    for cam in ("left", "right"):
+        shutil.copy(root / "background" / f"{cam}.jpg", root / "frames" / cam / "000003.jpg")
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        result = CliRunner().invoke(main, ["segment", str(root)])
+    assert result.exit_code == 0, result.output
+    assert "segmented: 0 of 4 frames" in result.stdout
+    assert "no frame has a head in both views" not in result.stdout
+    assert f"Warning: {root}: no frame has a head in both views" in result.stderr
+    assert "segment.skin's box (r 0.4..0.6, g 0.25..0.36)" in result.stderr
+    lines = (root / "armcap" / "segment" / "blobs.csv").read_text().splitlines()
+    assert len(lines) == 9 and all(line.endswith(",no_head") for line in lines[1:])
+
+
 def test_missing_calibration_is_an_error_that_says_what_to_do(tmp_path) -> None:
     root = _tiny_session(tmp_path)
     (root / "armcap" / "calibration.yaml").unlink()
