@@ -1,8 +1,8 @@
 """Segment: where a hand in front of the face lies, when the two are one skin blob.
 
-Takes the frame, the skin mask, where the face may be and where it surely is, and where it no
-longer looks as it did; gives the skin the face keeps, split from the hand along the image's
-edges.
+Takes the frame, the skin mask, where the face may be and where it surely is, where it no
+longer looks as it did, and where the hand may be expected; gives the skin the face keeps,
+split from the hand along the image's edges.
 """
 
 from __future__ import annotations
@@ -23,6 +23,13 @@ _CHANGE_INSIDE_PX = 4
 _CORE_SHRINK_PX = 2
 # The window about the face the split works in grows the face's box by this (px) each side.
 _WINDOW_MARGIN_PX = 40
+# Of the hand's expected outline, the pixels deeper inside it than this fraction of its
+# greatest depth seed the hand: the outline is the hand's last whole one, moved to where the
+# hand is predicted, and its rim may lie a few pixels off the hand's.
+_PRIOR_INSIDE = 0.5
+# With the hand's outline expected, the sure face keeps this far (px) from it and the hand's
+# seeds, in place of the band about the sure hand.
+_PRIOR_MARGIN_PX = 3
 
 
 def _distance_px(mask: np.ndarray) -> np.ndarray:
@@ -39,7 +46,8 @@ def _watershed(image_bgr: np.ndarray, markers: np.ndarray) -> np.ndarray:
 
 
 def face_of_merged_skin(frame_bgr: np.ndarray, skin: np.ndarray, face: np.ndarray,
-                        face_core: np.ndarray, changed: np.ndarray) -> np.ndarray:
+                        face_core: np.ndarray, changed: np.ndarray,
+                        hand_prior: np.ndarray | None = None) -> np.ndarray:
     """(H, W) bool: the skin that is the face's, where a hand may lie over it.
 
     A hand over the face has the face's colour, and a template of the face sees it change only
@@ -63,6 +71,14 @@ def face_of_merged_skin(frame_bgr: np.ndarray, skin: np.ndarray, face: np.ndarra
     changed : (H, W) bool
         Where the face does not look as it did (`template_changes`): blocky and a few pixels
         wider than what changed it, so only its inside seeds the hand.
+    hand_prior : (H, W) bool, optional
+        Where the hand is expected: its outline when last seen whole, moved to where it is
+        predicted. Its inner half (`_PRIOR_INSIDE`) seeds the hand too, and the sure face keeps
+        `_PRIOR_MARGIN_PX` from it and the hand's seeds, in place of the band about the sure
+        hand. A hand over most of the face leaves no face beyond that band, or leaves it on the
+        hand's part over the face, whose change the template misses: the face then floods the
+        hand (hard 1754 frames 18-24 at 8, a fifth of the right view's face showing, the hand
+        cut to 300 px of its 1130).
 
     Returns
     -------
@@ -83,8 +99,14 @@ def face_of_merged_skin(frame_bgr: np.ndarray, skin: np.ndarray, face: np.ndarra
     k = 2 * _CORE_SHRINK_PX + 1
     core = cv2.erode(face_core[win].astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
     hand = s & (~f | (_distance_px(ch) > _CHANGE_INSIDE_PX))
-    band_px = _HAND_BAND * np.sqrt(float(core.sum()))
-    sure_face = s & f & core & (_distance_px(~hand) > band_px)
+    if hand_prior is None:
+        band_px = _HAND_BAND * np.sqrt(float(core.sum()))
+        sure_face = s & f & core & (_distance_px(~hand) > band_px)
+    else:
+        prior = hand_prior[win]
+        depth = _distance_px(prior)
+        hand |= s & (depth > _PRIOR_INSIDE * max(float(depth.max()), 1.0))
+        sure_face = s & f & core & (_distance_px(~(hand | prior)) > _PRIOR_MARGIN_PX)
     if not (sure_face.any() and hand.any()):
         # Nothing to flood from: the face is what has not changed.
         out[win] = s & f & ~ch

@@ -694,10 +694,38 @@ def _lit_as_face(blobs: SkinBlobs, index: int, faces: SkinBlobs, face_index: int
     return lum >= rel * float(np.median(faces.intensity[face.ys, face.xs]))
 
 
+# The hand's last whole outline is expected where its track predicts it for this many frames
+# after (hard 1733's hand was over the right view's face for 19 frames, 72-90 at 8).
+_HAND_PRIOR_MAX_AGE = 30
+
+
+def _hand_priors(state: SegmentState, hand_win, frame: int, size: tuple[int, int]
+                 ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Per view, (H, W) bool where the hand is expected: its pixels the last frame it was
+    whole (`SegmentState.hand_whole`, at most `_HAND_PRIOR_MAX_AGE` frames ago), moved so that
+    their centre lies at the predicted one (`hand_win`'s centre); None without either."""
+    out: list[np.ndarray | None] = []
+    for c in range(2):
+        whole, centre = state.hand_whole[c], hand_win[c][0]
+        if whole is None or centre is None or frame - whole[0] > _HAND_PRIOR_MAX_AGE \
+                or not whole[2].xs.size:
+            out.append(None)
+            continue
+        part = whole[2]
+        du, dv = np.rint(np.asarray(centre, float) - part.uv_px).astype(np.int64)
+        xs, ys = part.xs + du, part.ys + dv
+        inside = (xs >= 0) & (xs < size[0]) & (ys >= 0) & (ys < size[1])
+        mask = np.zeros(size[::-1], bool)
+        mask[ys[inside], xs[inside]] = True
+        out.append(mask)
+    return out[0], out[1]
+
+
 def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.ndarray, ...],
                        head_mm: np.ndarray, templates: tuple[BodyTemplate, BodyTemplate],
                        rig: StereoRig, seg: SegmentSettings, subject: Subject,
-                       faces: tuple[FaceShape | None, FaceShape | None] = (None, None)
+                       faces: tuple[FaceShape | None, FaceShape | None] = (None, None),
+                       hand_priors: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
                        ) -> tuple[SkinBlobs, SkinBlobs] | None:
     """Each view's skin blobs with the face taken out; None while a view has neither its body
     template learnt nor its face's shape remembered.
@@ -712,7 +740,8 @@ def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.
     is left of the skin mask is labelled again: the hand, and whatever skin is not the face.
     Before the template knows the face (five crops, one a frame at first) no skin is known
     to have changed, and the face's shape alone takes it out: a hand beside the face in the
-    first frames, one blob with it in a view.
+    first frames, one blob with it in a view. Where a view's `hand_priors` says where the hand
+    is expected (`_hand_priors`), the split floods from there too (`face_of_merged_skin`).
     """
     out = []
     size = rig.image_size_px
@@ -741,7 +770,7 @@ def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.
         skin = blobs[c].mask
         core = face_shape_mask(faces[c], anchor, size, margin_px=0) if faces[c] is not None \
             else body_part_mask(head_mm, subject, camera, size, "head")
-        kept = face_of_merged_skin(frames_bgr[c], skin, face, core, change)
+        kept = face_of_merged_skin(frames_bgr[c], skin, face, core, change, hand_priors[c])
         out.append(find_blobs(skin & ~kept, downsample=seg.downsample,
                               min_cell_fill=seg.min_cell_fill, open_cells=seg.open_cells,
                               intensity=blobs[c].intensity, image_bgr=frames_bgr[c]))
@@ -1088,10 +1117,19 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         # Settled, it is looked for in a frame that found no face too: the hand may hide most
         # of it (hard 1709 at 4, frames 38-48: 13-45 % of the face seen, no face-shaped pair,
         # and the one blob of hand and face twice the hand's usual area).
-        off_face = blobs_off_the_face(blobs, frames_bgr, state.agreed_head_mm if settled
-                                      else arm_head, state.body_templates, rig, seg, subject,
-                                      state.face_shapes)
-        if off_face is not None:
+        # The split along the image's edges first; where it leaves no whole hand, again with
+        # the hand expected where its track predicts it (`_hand_priors`): a hand over most of a
+        # face, whose change the template misses, is flooded by the face (hard 1754, 1757).
+        priors = _hand_priors(state, hand_win, frame, size)
+        attempts = [(None, None)] + ([priors] if any(p is not None for p in priors) else [])
+        for expected in attempts:
+            if on_face:
+                break
+            off_face = blobs_off_the_face(blobs, frames_bgr, state.agreed_head_mm if settled
+                                          else arm_head, state.body_templates, rig, seg,
+                                          subject, state.face_shapes, expected)
+            if off_face is None:
+                break
             si, sj = _choose_hand(off_face, hand_win, (-1, -1), rig, shoulder, seg, subject,
                                   ends_arm)
             # Only a whole hand as bright as skin: a piece of it, one with pieces of the face,

@@ -2806,3 +2806,80 @@ def test_a_hand_touching_the_other_hand_is_offered_for_pairing_at_its_thickest_p
     # an excluded blob (the face) keeps its centre
     kept = segmentation._neck_cut_centred(blobs, (None, 0.0), k, settings.segment)
     assert kept.centroids_px[k] == pytest.approx(blobs.centroids_px[k])
+
+
+def test_a_hand_over_most_of_the_face_is_split_off_where_it_is_expected(settings, rig
+                                                                        ) -> None:
+    # Hard 1754 frames 18-24: a hand of the face's colour over its upper part, sticking out
+    # above it, and the sleeve over its lower part; a third of the face shows. The band about
+    # the sure hand leaves the sure face on the hand, and the face floods it: the hand comes
+    # out a fraction of itself. Where the hand's last whole outline is expected (a few pixels
+    # off, as a prediction is), it seeds the hand and keeps the sure face off it.
+    import cv2
+
+    seg, subject = settings.segment, settings.subject
+    head = np.array([0.0, -150.0, 1800.0])
+    rng = np.random.default_rng(24)
+    faces, anchors, masks, templates = _learnt_face(rig, settings, head, rng)
+    frames, hands, shapes, priors = [], [], [], []
+    for c in range(2):
+        img = faces[c].copy()
+        u, v = int(anchors[c][0]), int(anchors[c][1])
+        centre = (u + 6, v - 22)
+        hand = np.zeros((480, 640), np.uint8)
+        cv2.ellipse(hand, centre, (19, 27), 15, 0, 360, 1, -1)
+        img[hand > 0] = faces[c][masks[c]].mean(axis=0)   # the face's colour
+        rim = np.zeros((480, 640), np.uint8)
+        cv2.ellipse(rim, centre, (19, 27), 15, 0, 360, 1, 2)
+        img[(rim > 0) & masks[c]] *= 0.8   # shaded where it curves away
+        sleeve = (np.arange(480)[:, None] > v + 2) & (np.abs(np.arange(640)[None, :] - u) < 40)
+        img[sleeve & ~(hand > 0)] = (40, 45, 50)
+        frames.append(np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8))
+        hands.append((hand > 0, np.array(centre, float)))
+        seen = masks[c] & ~(hand > 0) & ~sleeve
+        assert seen.sum() < 0.35 * masks[c].sum()   # a third of the face shows at most
+        ys, xs = np.nonzero(masks[c])
+        shapes.append(face_memory.face_shape(xs, ys, anchors[c]))
+        prior = np.zeros((480, 640), np.uint8)
+        cv2.ellipse(prior, (centre[0] + 2, centre[1] - 2), (19, 27), 15, 0, 360, 1, -1)
+        priors.append(prior > 0)
+    blobs = tuple(skin_blobs.find_blobs(skin_colour.skin_mask(f, seg.skin),
+                                          downsample=4, open_cells=True) for f in frames)
+    seg4 = replace(seg, downsample=4)
+
+    def split(expected):
+        off = segmentation.blobs_off_the_face(blobs, tuple(frames), head, templates, rig, seg4,
+                                              subject, tuple(shapes), expected)
+        out = []
+        for c in range(2):
+            mask, centre = hands[c]
+            k = int(np.argmin(np.linalg.norm(off[c].centroids_px - centre, axis=1)))
+            part = skin_blobs.measure_part(off[c], k)
+            out.append((part.area_px / mask.sum(), float(np.linalg.norm(part.uv_px - centre))))
+        return out
+
+    unexpected = split((None, None))   # (0.79, 4.6 px) and (0.49, 9.6 px) when written
+    assert min(share for share, _ in unexpected) < 0.6
+    assert max(off_px for _, off_px in unexpected) > 4.0
+    for share, off_px in split(tuple(priors)):
+        assert 0.85 < share < 1.15 and off_px < 2.5, (share, off_px)
+
+
+def test_the_hand_is_expected_where_its_track_predicts_it_with_its_last_whole_outline() -> None:
+    ys, xs = np.mgrid[100:120, 200:210]
+    part = skin_blobs.pixels_part(xs.ravel(), ys.ravel())
+    state = segmentation.SegmentState(hand_whole=((40, part.uv_px, part), None))
+    moved = np.array([224.5, 95.5])
+    windows = ((moved, 60.0), (np.array([300.0, 100.0]), 60.0))
+    left, right = segmentation._hand_priors(state, windows, 50, (640, 480))
+    assert right is None                       # never seen whole in that view
+    assert left.sum() == part.area_px
+    cy, cx = np.nonzero(left)
+    np.testing.assert_allclose([cx.mean(), cy.mean()], moved, atol=0.51)
+    too_old = 40 + segmentation._HAND_PRIOR_MAX_AGE + 1
+    assert segmentation._hand_priors(state, windows, too_old, (640, 480)) == (None, None)
+    lost = ((None, np.inf), windows[1])        # no prediction: the whole image is searched
+    assert segmentation._hand_priors(state, lost, 50, (640, 480)) == (None, None)
+    # Moved partly off the image, what is left of it.
+    edge = ((np.array([3.0, 95.0]), 60.0), windows[1])
+    assert 0 < segmentation._hand_priors(state, edge, 50, (640, 480))[0].sum() < part.area_px
