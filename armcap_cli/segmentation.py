@@ -721,6 +721,24 @@ def _hand_priors(state: SegmentState, hand_win, frame: int, size: tuple[int, int
     return out[0], out[1]
 
 
+# A hand split off the face with less than this share of its expected outline's area in a view
+# is split again from that outline (hard 1733 frames 109-119 at 8: the right view's hand cut to
+# 880-1180 px of its 1560-1950, its centre 10-17 px high).
+_EXPECTED_SHARE = 0.7
+
+
+def _short_of_expected(found: tuple[tuple[SkinBlobs, SkinBlobs], int, int],
+                       priors: tuple[np.ndarray | None, np.ndarray | None],
+                       seg: SegmentSettings) -> bool:
+    """Is the hand split off the face (`found`: the blobs and the hand's index in each view)
+    less than `_EXPECTED_SHARE` of its expected outline (`priors`) in a view that has one?"""
+    blobs, idx = found[0], found[1:]
+    return any(prior is not None and measure_part(
+        b, k, min_relative_intensity=seg.skin.min_relative_intensity,
+        follow_thick=True).area_px < _EXPECTED_SHARE * float(prior.sum())
+        for b, k, prior in zip(blobs, idx, priors, strict=True))
+
+
 def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.ndarray, ...],
                        head_mm: np.ndarray, templates: tuple[BodyTemplate, BodyTemplate],
                        rig: StereoRig, seg: SegmentSettings, subject: Subject,
@@ -1117,19 +1135,14 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         # Settled, it is looked for in a frame that found no face too: the hand may hide most
         # of it (hard 1709 at 4, frames 38-48: 13-45 % of the face seen, no face-shaped pair,
         # and the one blob of hand and face twice the hand's usual area).
-        # The split along the image's edges first; where it leaves no whole hand, again with
-        # the hand expected where its track predicts it (`_hand_priors`): a hand over most of a
-        # face, whose change the template misses, is flooded by the face (hard 1754, 1757).
-        priors = _hand_priors(state, hand_win, frame, size)
-        attempts = [(None, None)] + ([priors] if any(p is not None for p in priors) else [])
-        for expected in attempts:
-            if on_face:
-                break
-            off_face = blobs_off_the_face(blobs, frames_bgr, state.agreed_head_mm if settled
-                                          else arm_head, state.body_templates, rig, seg,
-                                          subject, state.face_shapes, expected)
+        face_mm = state.agreed_head_mm if settled else arm_head
+
+        def split_off(expected):
+            """(blobs, left index, right index) of a whole hand split off the face, or None."""
+            off_face = blobs_off_the_face(blobs, frames_bgr, face_mm, state.body_templates, rig,
+                                          seg, subject, state.face_shapes, expected)
             if off_face is None:
-                break
+                return None
             si, sj = _choose_hand(off_face, hand_win, (-1, -1), rig, shoulder, seg, subject,
                                   ends_arm)
             # Only a whole hand as bright as skin: a piece of it, one with pieces of the face,
@@ -1140,7 +1153,21 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                     and _lit_as_face(b, k, fb, fk, seg)
                     for b, k, h, f, fb, fk in zip(off_face, (si, sj), state.hand_areas, fg,
                                                   blobs, head_idx, strict=True)):
-                hand_blobs, di, dj, on_face = off_face, si, sj, True
+                return off_face, si, sj
+            return None
+
+        # The split along the image's edges first; where it leaves no whole hand, or one well
+        # short of its expected outline, again with the hand expected where its track predicts
+        # it (`_hand_priors`): a hand over most of a face, whose change the template misses, is
+        # flooded by the face (hard 1754, 1757, 1733).
+        found = split_off((None, None))
+        priors = _hand_priors(state, hand_win, frame, size)
+        if any(p is not None for p in priors) and (
+                found is None or _short_of_expected(found, priors, seg)):
+            found = split_off(priors) or found
+        if found is not None:
+            hand_blobs, di, dj = found
+            on_face = True
     hand_idx = (di, dj)
 
     views, head_px, hand_px = [], [], []

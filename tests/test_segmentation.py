@@ -2883,3 +2883,20 @@ def test_the_hand_is_expected_where_its_track_predicts_it_with_its_last_whole_ou
     # Moved partly off the image, what is left of it.
     edge = ((np.array([3.0, 95.0]), 60.0), windows[1])
     assert 0 < segmentation._hand_priors(state, edge, 50, (640, 480))[0].sum() < part.area_px
+
+
+def test_a_hand_split_off_the_face_is_short_of_its_expected_outline_below_its_share(settings
+                                                                               ) -> None:
+    # The hand's blob in each view is a 20 x 20 square (400 px); the left view expects 500 px.
+    mask = np.zeros((64, 64), bool)
+    mask[8:28, 8:28] = True
+    hand = skin_blobs.find_blobs(mask, downsample=4)
+    found = ((hand, hand), 0, 0)
+    expected = np.zeros((64, 64), bool)
+    expected[:25, :20] = True
+    share = segmentation._EXPECTED_SHARE
+    assert not segmentation._short_of_expected(found, (expected, None), settings.segment)
+    big = np.zeros((64, 64), bool)
+    big.ravel()[:int(400 / share) + 20] = True
+    assert segmentation._short_of_expected(found, (None, big), settings.segment)
+    assert not segmentation._short_of_expected(found, (None, None), settings.segment)
