@@ -722,8 +722,9 @@ def _hand_priors(state: SegmentState, hand_win, frame: int, size: tuple[int, int
 
 
 # A hand split off the face with less than this share of its expected outline's area in a view
-# is split again from that outline (hard 1733 frames 109-119 at 8: the right view's hand cut to
-# 880-1180 px of its 1560-1950, its centre 10-17 px high).
+# is split again from that outline (hard 1727 at 4: hand p90 19.2 -> 15.5 mm). Hard 1733 frames
+# 109-119 at 8, the right view's hand cut to 880-1180 px of its 1560-1950, are not mended: the
+# outline it last had whole (frame 105) is as small.
 _EXPECTED_SHARE = 0.7
 
 
