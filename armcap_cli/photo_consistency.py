@@ -111,7 +111,11 @@ def arm_photo_consistency(joints_mm: np.ndarray, grey: dict[str, np.ndarray], ri
 
     With `behind_mm` > 0 each point counts its correlation less the (positive) correlation
     `behind_mm` farther along the line of sight: broad stripes on a shirt correlate at any depth
-    near the shirt, and an arm put in front of it must beat the shirt itself to score.
+    near the shirt, and an arm put in front of it must beat the shirt itself to score. The patch
+    behind is not held to `min_contrast`: smooth shading (light falling off across cloth) passes
+    the gate at one point and fails it a few pixels away, and it correlates at any depth either
+    way (easy 1755: a wrong forearm laid along such shading on the shirt won by it). A patch that
+    is truly flat correlates only by its noise, and takes little away.
     """
     left, right = rig.camera("left"), rig.camera("right")
     viewpoint = 0.5 * (left.centre_world_mm + right.centre_world_mm)
@@ -128,7 +132,7 @@ def arm_photo_consistency(joints_mm: np.ndarray, grey: dict[str, np.ndarray], ri
         back = pts + behind_mm * _unit(pts - viewpoint)
         ncc_back, usable_back = patch_ncc(grey["left"], grey["right"], left.project(back),
                                           right.project(back), half_px=half_px,
-                                          min_contrast=min_contrast)
+                                          min_contrast=0.0)
         ncc = ncc - np.where(usable_back, np.maximum(ncc_back, 0.0), 0.0)
     for cam in (left, right):
         usable &= ~hidden_by_the_arm(pts, cam.centre_world_mm, joints_mm, radius_mm)

@@ -72,6 +72,32 @@ def test_an_arm_before_broad_stripes_must_beat_the_stripes_themselves(rig) -> No
     assert np.all(np.diff(contrast) < -0.05) and contrast[2] < 0.0
 
 
+def _shading(x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
+    # A plain sleeve's smooth shading: waves 300-400 mm long, about as contrasted within a patch
+    # as the gate (a grey level or less per pixel), so that some patches pass it and some not.
+    return 128 + 24 * np.sin(x_mm / 48.0) + 16 * np.sin(y_mm / 64.0 + 1.0)
+
+
+def test_smooth_shading_about_as_contrasted_as_the_gate_says_nothing_of_depth(rig) -> None:
+    """Easy 1755: patches of smooth shading pass the contrast gate here and fail it a few pixels
+    away. Shading correlates at any depth; a point whose patch behind it failed the gate kept its
+    whole correlation, and an arm laid over the shading won at every depth."""
+    grey = _wall_images(rig, gain_right=0.8, texture=_shading)
+    noise = np.random.default_rng(5)
+    grey = {c: g + noise.normal(0.0, 0.8, g.shape).astype(np.float32) for c, g in grey.items()}
+    poses = np.stack([_arm_on_wall(WALL_Z_MM + dz) for dz in (0.0, -50.0, -100.0, 60.0)])
+    kw = dict(n_per_segment=40, radius_mm=0.0, half_px=5, min_contrast=3.0)
+    uv = rig.camera("left").project(photo_consistency.arm_samples(
+        poses[:, 0, None], poses[:, 1], poses[:, 2, None], 40))
+    _, usable = photo_consistency.patch_ncc(grey["left"], grey["left"], uv, uv, half_px=5,
+                                            min_contrast=3.0)
+    assert 0.2 < usable.mean() < 0.8     # the gate cuts through the shading
+    plain = photo_consistency.arm_photo_consistency(poses, grey, rig, **kw)
+    assert plain.min() > 0.5              # shading alone correlates at every depth
+    contrast = photo_consistency.arm_photo_consistency(poses, grey, rig, behind_mm=100.0, **kw)
+    assert np.abs(contrast).max() < 0.03  # was 0.13 at 100 mm before the wall
+
+
 def test_a_flat_patch_is_not_used_and_a_patch_off_the_image_neither(rig) -> None:
     flat = {"left": np.full((480, 640), 90.0, np.float32),
             "right": np.full((480, 640), 90.0, np.float32)}
