@@ -129,7 +129,8 @@ class SegmentState:
 
     head: tuple[Track2D, Track2D] = (Track2D(), Track2D())
     hand: tuple[Track2D, Track2D] = (Track2D(), Track2D())
-    head_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))  # last head seen
+    # The last head seen whose pair agrees (`_PRIOR_MAX_REPROJ_PX`).
+    head_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     head_frame: int = -1   # the frame of `head_mm`
     # Per camera (r_min, r_max, g_min, g_max) learnt from the subject's face, None = the default.
     skin_boxes: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
@@ -175,6 +176,14 @@ class SegmentState:
         return np.median([X for f, X in self.agreed_heads if last - f <= _AGREED_HEADS_SPAN],
                          axis=0)
 
+
+# A head pair whose centres reproject further apart than this (px; `triangulate.max_reproj_px`'s
+# default, where points3d.csv marks it `high_reproj`) is not the last head seen, the prior of
+# the frames after: a face partly hidden in one view moves its centre off the other's (easy
+# 1776 frame 14: the right view's face a third of itself, 5 px apart and 97 mm short), and a
+# head then seen in one view alone is put on its ray nearest that prior (98 mm short for 25
+# frames, where no agreed head lends its depth).
+_PRIOR_MAX_REPROJ_PX = 4.0
 
 # The face- and hand-area histories' length, and how old (frames) the last agreed head point
 # may be to stand in for a view.
@@ -1385,9 +1394,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             if face is not None and face.xs.size:
                 shapes[c] = face_shape(face.xs, face.ys, rig.camera(cam).project(head_mm[None])[0])
         memory = replace(memory, face_shapes=(shapes[0], shapes[1]))
+    kept = bool(np.all(np.isfinite(head_mm))) and not tri.reproj_px[0] > _PRIOR_MAX_REPROJ_PX
     new_state = replace(memory, head=new_head, hand=new_hand,
-                        head_mm=head_mm if np.all(np.isfinite(head_mm)) else state.head_mm,
-                        head_frame=frame if np.all(np.isfinite(head_mm)) else state.head_frame,
+                        head_mm=head_mm if kept else state.head_mm,
+                        head_frame=frame if kept else state.head_frame,
                         skin_boxes=(boxes[0], boxes[1]), colours=(colours[0], colours[1]),
                         body_templates=(templates[0], templates[1]), headless=headless,
                         hand_areas=hand_areas, hand_whole=(hand_whole[0], hand_whole[1]),

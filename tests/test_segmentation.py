@@ -397,8 +397,9 @@ def _sleeve_over_face(image, camera, head_mm, offset: float, *, side: int = 1,
                   SHIRT_BGR, -1)
 
 
-def _segment_person(rig, settings, head_mm, hand_mm, frames: int, dress, *, arm_test=True):
-    """Segment `frames` frames of `_person_frames` (the face 40 mm across, as each view sees
+def _segment_person(rig, settings, head_mm, hand_mm, frames: int, dress, *, arm_test=True,
+                    face_mm: float = 40.0):
+    """Segment `frames` frames of `_person_frames` (the face `face_mm` across, as each view sees
     it) at downsample 4, `dress(k, images)` drawing on frame k's images first: the results
     and the last state. `hand_mm` may be a function of the frame. Without `arm_test` no joint
     limits are given, and a hand no legal left arm reaches is still a hand."""
@@ -408,7 +409,7 @@ def _segment_person(rig, settings, head_mm, hand_mm, frames: int, dress, *, arm_
     state, results = segmentation.SegmentState(), []
     for k in range(frames):
         images = _person_frames(rig, settings, head_mm,
-                                hand_mm(k) if callable(hand_mm) else hand_mm, face_mm=40.0)
+                                hand_mm(k) if callable(hand_mm) else hand_mm, face_mm=face_mm)
         dress(k, images)
         res, state = segmentation.segment_frame(k, images, backgrounds, rig, state,
                                                 settings=seg, subject=settings.subject,
@@ -517,6 +518,43 @@ def test_a_face_the_arm_hides_a_side_of_before_the_views_ever_agree_keeps_its_ce
     for k, res in enumerate(results):
         assert res.views[0].hand_blob >= 0 and res.views[1].hand_blob >= 0, k
         assert np.linalg.norm(res.head_mm - head) < 10.0, (k, res.head_mm - head)
+    assert state.agreed_frame < 0
+
+
+def test_a_head_pair_that_disagrees_is_no_prior_for_the_frames_after_it(settings, rig
+                                                                        ) -> None:
+    # Easy 1776: the raised arm hides a side of the right view's face from the start, so the
+    # views never agree. Then it slides down over the face: in frame 14 the right view's face is
+    # a third of itself, its centre 6 px high, and the pair reprojects 5 px apart (marked
+    # `high_reproj`) and lies 97 mm short. From frame 15 the right view has no face and the head
+    # is taken on the left view's ray at its point nearest the last head: that pair, so the
+    # head stayed 98 mm short for 25 frames, and the shoulder and elbow with it. A pair that
+    # disagrees by more than 4 px (`triangulate.max_reproj_px`) is not the last head.
+    import cv2
+
+    head = np.array([0.0, -150.0, 1800.0])
+    hand = head + [250.0, -250.0, -150.0]    # raised, beside the face in both images
+    camera = rig.camera("right")
+    u, v = camera.project(head[None])[0]
+    half_w, half_h = _seen_px(camera, head, 60.0)
+
+    def dress(k, images):
+        _sleeve_over_face(images[1], camera, head, 0.8)
+        if k == 5:      # the face's lower part, then all of it, under the sleeve
+            cv2.rectangle(images[1], (int(u) - 2 * half_w, int(v)),
+                          (int(u) + 2 * half_w, int(v) + 2 * half_h), SHIRT_BGR, -1)
+        elif k > 5:
+            cv2.rectangle(images[1], (int(u) - 2 * half_w, int(v) - 2 * half_h),
+                          (int(u) + 2 * half_w, int(v) + 2 * half_h), SHIRT_BGR, -1)
+
+    results, state = _segment_person(rig, settings, head, hand, 9, dress, face_mm=60.0)
+    tri = triangulation.triangulate(results[5].views[0].head_px[None],
+                                    results[5].views[1].head_px[None], rig, refine=False)
+    assert tri.reproj_px[0] > settings.triangulate.max_reproj_px    # the scene is easy 1776's
+    for k, res in enumerate(results):
+        if k != 5:
+            assert np.linalg.norm(res.head_mm - head) < 10.0, (k, res.head_mm - head)
+    assert all(res.views[1].head_blob == -1 for res in results[6:])
     assert state.agreed_frame < 0
 
 
