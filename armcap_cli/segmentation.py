@@ -129,9 +129,10 @@ class SegmentState:
 
     head: tuple[Track2D, Track2D] = (Track2D(), Track2D())
     hand: tuple[Track2D, Track2D] = (Track2D(), Track2D())
-    # The last head seen whose pair agrees (`_PRIOR_MAX_REPROJ_PX`).
+    # The last head seen whose pair agrees (`_PRIOR_MAX_REPROJ_PX`), and the last frame a head
+    # was seen at all: a run of pairs that disagree keeps the point, not its age.
     head_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    head_frame: int = -1   # the frame of `head_mm`
+    head_frame: int = -1
     # Per camera (r_min, r_max, g_min, g_max) learnt from the subject's face, None = the default.
     skin_boxes: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
     # Per camera the face's and the clothes' colours (see `clothes_colour`), None = not seen.
@@ -1394,10 +1395,11 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             if face is not None and face.xs.size:
                 shapes[c] = face_shape(face.xs, face.ys, rig.camera(cam).project(head_mm[None])[0])
         memory = replace(memory, face_shapes=(shapes[0], shapes[1]))
-    kept = bool(np.all(np.isfinite(head_mm))) and not tri.reproj_px[0] > _PRIOR_MAX_REPROJ_PX
+    seen = bool(np.all(np.isfinite(head_mm)))
+    kept = seen and not tri.reproj_px[0] > _PRIOR_MAX_REPROJ_PX
     new_state = replace(memory, head=new_head, hand=new_hand,
                         head_mm=head_mm if kept else state.head_mm,
-                        head_frame=frame if kept else state.head_frame,
+                        head_frame=frame if seen else state.head_frame,
                         skin_boxes=(boxes[0], boxes[1]), colours=(colours[0], colours[1]),
                         body_templates=(templates[0], templates[1]), headless=headless,
                         hand_areas=hand_areas, hand_whole=(hand_whole[0], hand_whole[1]),
