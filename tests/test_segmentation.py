@@ -540,11 +540,9 @@ def test_a_head_pair_that_disagrees_is_no_prior_for_the_frames_after_it(settings
 
     def dress(k, images):
         _sleeve_over_face(images[1], camera, head, 0.8)
-        if k == 5:      # the face's lower part, then all of it, under the sleeve
-            cv2.rectangle(images[1], (int(u) - 2 * half_w, int(v)),
-                          (int(u) + 2 * half_w, int(v) + 2 * half_h), SHIRT_BGR, -1)
-        elif k > 5:
-            cv2.rectangle(images[1], (int(u) - 2 * half_w, int(v) - 2 * half_h),
+        if k >= 5:      # the face's lower part (frame 5), then all of it, under the sleeve
+            top = int(v) if k == 5 else int(v) - 2 * half_h
+            cv2.rectangle(images[1], (int(u) - 2 * half_w, top),
                           (int(u) + 2 * half_w, int(v) + 2 * half_h), SHIRT_BGR, -1)
 
     results, state = _segment_person(rig, settings, head, hand, 9, dress, face_mm=60.0)
