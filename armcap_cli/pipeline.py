@@ -199,6 +199,7 @@ def run_segment(session_path: Path, *, out: Path | None = None, config_file: Pat
     replaces `<out>/calibration.yaml` (tests). With `debug_frame`, also writes
     `<out>/segment/debug_<frame>.png`. Frames are streamed; outputs appear atomically.
     """
+    from armcap_cli import lead_in
     from armcap_cli import segmentation as seg_mod
     from armcap_cli.errors import SessionLayoutError
     from armcap_cli.session import read_background
@@ -217,25 +218,53 @@ def run_segment(session_path: Path, *, out: Path | None = None, config_file: Pat
     counts: dict[str, int] = {}
     state = seg_mod.SegmentState()
     debug_path = None
+
+    def segment(clock, frames, state):
+        return seg_mod.segment_frame(clock, frames, backgrounds, rig, state, settings=s.segment,
+                                     subject=s.subject, limits=s.track.limits)
+
+    def read(index):
+        pair = source.read(index)
+        return pair.left_bgr, pair.right_bgr
+
     with outputs.atomic_path(seg_dir / "blobs.csv") as tmp_csv, \
             open(tmp_csv, "w", encoding="utf-8", newline="") as csv_file, \
             SilhouetteWriter(seg_dir / "silhouettes.bin", source.image_size_px) as sil:
         csv_file.write(",".join(seg_mod.BLOBS_COLUMNS) + "\n")
-        for pair in progress(source, total=len(source), desc="segment", quiet=quiet):
-            frames = (pair.left_bgr, pair.right_bgr)
-            result, state = seg_mod.segment_frame(pair.index, frames, backgrounds, rig, state,
-                                                  settings=s.segment, subject=s.subject,
-                                                  limits=s.track.limits)
+
+        def write(index, result, frames=None):
+            nonlocal debug_path
             for cam, view, mask in zip(seg_mod.CAMERAS, result.views, result.silhouettes,
                                        strict=True):
-                csv_file.write(seg_mod.blobs_csv_line(pair.index, cam, view))
-                sil.add(pair.index, cam, mask)
+                csv_file.write(seg_mod.blobs_csv_line(index, cam, view))
+                sil.add(index, cam, mask)
             word = _frame_word(result.views)
             counts[word] = counts.get(word, 0) + 1
-            if pair.index == debug_frame:
+            if index == debug_frame:
                 debug_path = outputs.write_image(
-                    seg_dir / f"debug_{pair.index:06d}.png",
-                    seg_mod.debug_picture(frames, result, settings=s.segment))
+                    seg_dir / f"debug_{index:06d}.png",
+                    seg_mod.debug_picture(frames or read(index), result, settings=s.segment))
+
+        # The leading frames' outcomes, held until a frame finds head and hand in both views;
+        # then they are segmented again backward from it (`lead_in`). None once written.
+        held: list | None = []
+        for pair in progress(source, total=len(source), desc="segment", quiet=quiet):
+            frames = (pair.left_bgr, pair.right_bgr)
+            result, state = segment(pair.index, frames, state)
+            if held is not None:
+                if not lead_in.found_both(result) and pair.index < lead_in.LEAD_MAX_FRAMES:
+                    held.append(result if pair.index == debug_frame else lead_in.light(result))
+                    continue
+                if held and lead_in.found_both(result):
+                    again = lead_in.segment_backward(pair.index, len(source), read, segment,
+                                                     whole=debug_frame)
+                    held = [lead_in.found_more(h, a) for h, a in zip(held, again, strict=True)]
+                for index, h in enumerate(held):
+                    write(index, h)
+                held = None
+            write(pair.index, result, frames)
+        for index, h in enumerate(held or ()):
+            write(index, h)
     write_config_used(out_dir, resolved)
     n = len(source)
     if n and counts.get("no_head", 0) == n:

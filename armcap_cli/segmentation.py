@@ -248,7 +248,7 @@ class FrameSegmentation:
     hand_mm: np.ndarray                                # (3,) float64
     silhouettes: tuple[np.ndarray, np.ndarray]         # (H, W) uint8 each, SIL_* values
     rois: tuple[tuple[int, int, int, int], ...]        # (x0, y0, x1, y1) per camera
-    blobs: tuple[SkinBlobs, SkinBlobs]
+    blobs: tuple[SkinBlobs, SkinBlobs]                 # () once `lead_in.light`
     windows: tuple[tuple, ...]                         # ((centre|None, half) head, hand) per cam
 
 
