@@ -258,9 +258,16 @@ def _pair_grid(cand_l: np.ndarray, cand_r: np.ndarray) -> tuple[np.ndarray, np.n
 
 
 def _torso_support(head_mm: np.ndarray, subject: Subject, rig: StereoRig,
-                   fg: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """(N,) fraction of foreground at sample points of the torso's front, both views, for N
-    head hypotheses; NaN where no sample falls in an image."""
+                   changed: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """(N,) fraction of changed pixels (`changed`, per view: `foreground.room_change`) at sample
+    points of the torso's front, both views, for N head hypotheses; NaN where no sample falls
+    in an image.
+
+    Changed from the empty room, not the silhouette's foreground: a shirt of nearly the wall's
+    colour differs from it by less than `segment.background_threshold` (easy 1788: 21 grey
+    levels, the threshold 28), and the silhouette's torso is then more hole than cloth (0.36-0.44
+    of the samples, no head in any frame), while a skin-coloured patch of the room has no
+    changed body below it either way."""
     torso = subject.torso
     rx, _rz = torso.radii_mm
     gx, gy = np.meshgrid(np.linspace(-0.6, 0.6, 5) * rx,
@@ -272,7 +279,7 @@ def _torso_support(head_mm: np.ndarray, subject: Subject, rig: StereoRig,
     pts = centre + offsets  # (N, M, 3)
     hits = np.zeros(pts.shape[:2])
     seen = np.zeros(pts.shape[:2])
-    for cam, mask in zip(CAMERAS, fg, strict=True):
+    for cam, mask in zip(CAMERAS, changed, strict=True):
         uv = rig.camera(cam).project(pts)
         h, w = mask.shape
         ok = np.all(np.isfinite(uv), axis=-1)
@@ -309,8 +316,9 @@ def _window_cost(uv: np.ndarray, window: tuple[np.ndarray | None, float]) -> np.
 
 
 def _choose_head(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
-                 fg: tuple[np.ndarray, np.ndarray], seg: SegmentSettings, subject: Subject,
-                 prior_mm: np.ndarray | None = None) -> tuple[int, int, np.ndarray]:
+                 changed: tuple[np.ndarray, np.ndarray], seg: SegmentSettings,
+                 subject: Subject, prior_mm: np.ndarray | None = None
+                 ) -> tuple[int, int, np.ndarray]:
     """(left blob, right blob, 3-D point) of the head, (-1, -1, NaN) if none.
 
     `prior_mm` is where the head was last seen: the last agreed head once it is settled, before
@@ -324,7 +332,8 @@ def _choose_head(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
     it.
     """
     has_prior = prior_mm is not None and np.all(np.isfinite(prior_mm))
-    found = _head_pair(blobs, windows, rig, fg, seg, subject, prior_mm if has_prior else None)
+    found = _head_pair(blobs, windows, rig, changed, seg, subject,
+                       prior_mm if has_prior else None)
     if found[0] < 0 and has_prior:
         return _one_view_head(blobs, rig, seg, prior_mm)
     return found
@@ -346,8 +355,8 @@ def _one_view_head(blobs: tuple[SkinBlobs, SkinBlobs], rig: StereoRig, seg: Segm
 
 
 def _head_pair(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
-               fg: tuple[np.ndarray, np.ndarray], seg: SegmentSettings, subject: Subject,
-               prior_mm: np.ndarray | None) -> tuple[int, int, np.ndarray]:
+               changed: tuple[np.ndarray, np.ndarray], seg: SegmentSettings,
+               subject: Subject, prior_mm: np.ndarray | None) -> tuple[int, int, np.ndarray]:
     cands = [np.flatnonzero(shape_fits(b, seg.head) & in_window(b, *win))
              for b, win in zip(blobs, windows, strict=True)]
     if not all(len(c) for c in cands):
@@ -355,7 +364,7 @@ def _head_pair(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
     i, j = _pair_grid(*cands)
     uv_l, uv_r = blobs[0].centroids_px[i], blobs[1].centroids_px[j]
     tri = triangulation.triangulate(uv_l, uv_r, rig, refine=False)
-    support = _torso_support(tri.points_mm, subject, rig, fg)
+    support = _torso_support(tri.points_mm, subject, rig, changed)
     ok = (tri.reproj_px <= seg.pair_max_reproj_px) & (tri.points_mm[:, 2] > 0) \
         & (support >= seg.min_torso_support)
     if prior_mm is not None:
@@ -1086,7 +1095,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         prior = state.head_mm
     else:
         prior = None
-    hi, hj, head_mm = _choose_head(blobs, head_win, rig, fg, seg, subject, prior)
+    hi, hj, head_mm = _choose_head(blobs, head_win, rig, changed, seg, subject, prior)
     head_idx = (hi, hj)
     ref_head = head_mm if np.all(np.isfinite(head_mm)) else state.head_mm
     shoulder = _reach_shoulders(ref_head, state, recent=recent, last=last, subject=subject)

@@ -73,7 +73,7 @@ segment:
   search_growth: 2.0             # the window grows by this factor after each miss, then falls back to the whole image
   forget_after_misses: 4         # after this many misses in a row a blob's track starts afresh (whole-image search)
   pair_max_reproj_px: 12.0       # a left/right blob pair is one object only if it triangulates within this many px
-  min_torso_support: 0.6         # a head needs this fraction of foreground where the body model puts the torso
+  min_torso_support: 0.6         # a head needs this fraction of pixels changed from the empty room where the body model puts the torso
   min_face_share: 0.35           # a head found afresh (no search window, no earlier head) needs skin over this share of subject.head's front (2 x x-radius x height) at its depth, geometric mean of both views; whole faces cover 0.55-1.0 when first found, a hand 0.13-0.39 (README: 'A face-sized head'); 0: off
   reach_tolerance_mm: 50         # a hand may lie this far beyond upper_arm_mm + forearm_mm from the shoulder
   background_threshold: 28       # |frame - background| (grey levels, after brightness normalisation) above this is foreground
