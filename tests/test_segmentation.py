@@ -317,44 +317,61 @@ def test_a_hand_raised_above_a_hidden_face_is_not_taken_for_the_head(settings, r
     assert segmentation._choose_head(blobs, windows, rig, fg, seg, subject, prior)[:2] == (-1, -1)
 
 
-def test_a_shirt_of_nearly_the_walls_colour_still_holds_up_a_head(settings, rig) -> None:
-    # The shirt differs from the wall by 16 grey levels in each channel: under the silhouette's
-    # threshold (28), so its torso is no foreground, but over the skin's change test's (10). The
-    # face, found afresh in the first frame, stands on that torso. A face-sized skin patch put
-    # into the frames above and beside it is changed too, and skin, but has no body below it.
+def _camouflaged_person(settings, rig, seg):
+    """A person whose shirt and sleeve differ from the grey wall by 16 grey levels in each
+    channel (under the silhouette's threshold, 28, over the skin's change test's, 10), the arm
+    held out straight to the side, and a face-sized skin patch put into the frames above and
+    beside the head: (frames, per view (foreground, changed), head, shoulder, hand, patch)."""
     import cv2
 
-    seg = replace(settings.segment, downsample=4)
     head = np.array([0.0, -150.0, 1800.0])
-    hand = head + [260.0, 120.0, -200.0]
+    shoulder = body.shoulder_from_head(head, settings.subject)
+    hand = head + [450.0, 150.0, -150.0]
     patch = head + [-420.0, -120.0, 300.0]
     wall = _image(480, 640)
     shirt = tuple(int(c) + 16 for c in WALL_BGR)
-    frames, fg, changed = [], [], []
+    frames, masks = [], []
     for cam in segmentation.CAMERAS:
         camera = rig.camera(cam)
         img = wall.copy()
         img[foreground.body_part_mask(head, settings.subject, camera, (640, 480), "torso")] = shirt
+        (u0, v0), (u1, v1) = camera.project(np.array([shoulder, hand]))
+        cv2.line(img, (int(u0), int(v0)), (int(u1), int(v1)), shirt, 18)
         for X, size_mm in ((head, 40.0), (patch, 40.0), (hand, 25.0)):
             u, v = camera.project(X[None])[0]
             cv2.ellipse(img, (int(round(u)), int(round(v))), _seen_px(camera, X, size_mm), 0, 0,
                         360, SKIN_BGR, -1)
         diff = foreground.background_difference(img, wall, gain=np.ones(3))
-        fg.append(foreground.foreground_mask(img, wall, threshold=seg.background_threshold,
-                                             closing_kernel_px=seg.closing_kernel_px,
-                                             difference=diff))
-        changed.append(foreground.room_change(diff, threshold=seg.skin_change_threshold,
-                                              noise_factor=seg.skin_change_noise_factor))
+        masks.append((foreground.foreground_mask(img, wall, threshold=seg.background_threshold,
+                                                 closing_kernel_px=seg.closing_kernel_px,
+                                                 difference=diff),
+                      foreground.room_change(diff, threshold=seg.skin_change_threshold,
+                                             noise_factor=seg.skin_change_noise_factor)))
         frames.append(img)
+    return tuple(frames), masks, head, shoulder, hand, patch
+
+
+def _segment_camouflaged(settings, rig, seg, frames):
+    wall = _image(480, 640)
+    backgrounds = segmentation.prepare_backgrounds((wall, wall), seg)
+    return segmentation.segment_frame(0, frames, backgrounds, rig, segmentation.SegmentState(),
+                                      settings=seg, subject=settings.subject,
+                                      limits=settings.track.limits)[0]
+
+
+def test_a_shirt_of_nearly_the_walls_colour_still_holds_up_a_head(settings, rig) -> None:
+    # The silhouette's foreground misses the torso; the skin's change test sees it. The face,
+    # found afresh in the first frame, stands on that torso. The patch is changed too, and skin,
+    # but has no body below it.
+    seg = replace(settings.segment, downsample=4)
+    frames, masks, head, _shoulder, hand, patch = _camouflaged_person(settings, rig, seg)
+    fg, changed = (tuple(m[k] for m in masks) for k in range(2))
     support = segmentation._torso_support(np.array([head, patch]), settings.subject, rig,
-                                          tuple(changed))
-    assert segmentation._torso_support(head[None], settings.subject, rig, tuple(fg))[0] \
+                                          changed)
+    assert segmentation._torso_support(head[None], settings.subject, rig, fg)[0] \
         < seg.min_torso_support <= support[0]
     assert support[1] < 0.1
-    backgrounds = segmentation.prepare_backgrounds((wall, wall), seg)
-    res, _ = segmentation.segment_frame(0, tuple(frames), backgrounds, rig,
-                                        segmentation.SegmentState(), settings=seg,
-                                        subject=settings.subject, limits=settings.track.limits)
+    res = _segment_camouflaged(settings, rig, seg, frames)
     assert [v.status for v in res.views] == ["ok", "ok"]
     assert np.linalg.norm(res.head_mm - head) < 20.0
     assert np.linalg.norm(res.hand_mm - hand) < 20.0
