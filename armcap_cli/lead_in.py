@@ -10,8 +10,8 @@ reverse, from a fresh state that first learns on the `WARM_UP_FRAMES` after them
 outcomes of each leading frame, the one that found more is kept (`found_more`).
 
 Only `LEAD_MAX_FRAMES` leading frames are held for this, and each without its blobs' images
-(`light`), so memory stays bounded (a few MB); a session that finds nothing in them keeps its
-forward outcomes.
+(`light`: what is held is the two views' silhouettes, 0.6 MB a frame at 640 x 480), so memory
+stays bounded; a session that finds nothing in them keeps its forward outcomes.
 """
 
 from __future__ import annotations

@@ -197,7 +197,9 @@ def run_segment(session_path: Path, *, out: Path | None = None, config_file: Pat
     Head and hand are identified in both views and triangulated inside this stage (the head's
     3-D point places the body model for the silhouette's ROI and head/torso area). `rig`
     replaces `<out>/calibration.yaml` (tests). With `debug_frame`, also writes
-    `<out>/segment/debug_<frame>.png`. Frames are streamed; outputs appear atomically.
+    `<out>/segment/debug_<frame>.png`. Frames are streamed (the leading ones without head or
+    hand are held, at most `lead_in.LEAD_MAX_FRAMES`, and segmented again backward); outputs
+    appear atomically.
     """
     from armcap_cli import lead_in
     from armcap_cli import segmentation as seg_mod
