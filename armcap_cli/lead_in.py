@@ -21,7 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from armcap_cli.segmentation import FrameSegmentation, SegmentState
+from armcap_cli.segmentation import FRAME_WORDS, FrameSegmentation, SegmentState, frame_word
 
 # A session whose first frame with head and hand lies further in keeps what it found before.
 LEAD_MAX_FRAMES = 30
@@ -42,10 +42,7 @@ def light(result: FrameSegmentation) -> FrameSegmentation:
 
 def found_rank(result: FrameSegmentation) -> int:
     """2 for head and hand in both views, 1 for the head in both, 0 otherwise."""
-    words = {v.status for v in result.views}
-    if "no_head" in words:
-        return 0
-    return 1 if "no_hand" in words else 2
+    return FRAME_WORDS.index(frame_word(result.views))
 
 
 def found_both(result: FrameSegmentation) -> bool:

@@ -240,7 +240,7 @@ def run_segment(session_path: Path, *, out: Path | None = None, config_file: Pat
                                        strict=True):
                 csv_file.write(seg_mod.blobs_csv_line(index, cam, view))
                 sil.add(index, cam, mask)
-            word = _frame_word(result.views)
+            word = seg_mod.frame_word(result.views)
             counts[word] = counts.get(word, 0) + 1
             if index == debug_frame:
                 debug_path = outputs.write_image(
@@ -279,14 +279,6 @@ def run_segment(session_path: Path, *, out: Path | None = None, config_file: Pat
     line = (f"segmented: {counts.get('ok', 0)} of {n} frames with head and hand in both views, "
             f"commonest failure {_commonest(counts, 'ok')} -> {seg_dir}/")
     return line + (f"\ndebug picture: {debug_path}" if debug_path else "")
-
-
-def _frame_word(views) -> str:
-    words = [v.status for v in views]
-    for word in ("no_head", "no_hand"):
-        if word in words:
-            return word
-    return "ok"
 
 
 def run_triangulate(session_path: Path, *, out: Path | None = None,

@@ -123,6 +123,16 @@ class ViewResult:
         return STATUS_OK
 
 
+# The frame-level words of a pair, from what the least was found in (`frame_word`).
+FRAME_WORDS = (STATUS_NO_HEAD, STATUS_NO_HAND, STATUS_OK)
+
+
+def frame_word(views) -> str:
+    """The pair's word: `no_head` where either view has no head, else `no_hand` where either has
+    no hand, else `ok`."""
+    return min((v.status for v in views), key=FRAME_WORDS.index)
+
+
 @dataclass(frozen=True)
 class SegmentState:
     """What `segment_frame` carries from one frame to the next (`SegmentState()` to start)."""
