@@ -63,12 +63,14 @@ from armcap_cli.foreground import (
     foreground_mask,
     room_change,
 )
+from armcap_cli.hand_fit import epipolar_shifts, place_whole_hand, scaled_pixels
 from armcap_cli.rig import CAMERAS, StereoRig
 from armcap_cli.skin_blobs import (
     BlobPart,
     SkinBlobs,
     blob_at,
     blob_cells_of,
+    blob_pixels,
     centre_below_hair,
     centre_from_free_edge,
     complete_cut_centre,
@@ -769,6 +771,164 @@ def _short_of_expected(found: tuple[tuple[SkinBlobs, SkinBlobs], int, int],
         for b, k, prior in zip(blobs, idx, priors, strict=True))
 
 
+# A whole hand laid over the other view's blob of face and hand (`place_whole_hand`) is taken
+# where at least this share of its pixels stands off the face (fewer pin it nowhere), where it
+# covers this share of them, and where at most this share of it lies off that blob's skin (a
+# sleeve may hide the wrist differently in each view: hard 1790 frames 88-94, 15-18 %).
+_FIT_MIN_SURE = 0.1
+_FIT_MIN_COVERED = 0.6
+_FIT_MAX_SPILL = 0.25
+
+
+# The views see a hand turned towards one of them at different sizes, beyond their optics: the
+# placement is tried at these times the optics' ratio too (hard 1691 frames 32-38: the left view
+# saw the hand 1.26-1.31 times the right's area, the optics 1.05; hand p90 at 8 19.3 -> 18.3).
+_FIT_SCALES = (0.85, 0.92, 1.0, 1.08, 1.17)
+
+
+def _placed_from(part: BlobPart, c: int, merged: np.ndarray, face: np.ndarray,
+                 shoulder_mm: np.ndarray, reach_mm: float, rig: StereoRig):
+    """View `c`'s whole hand `part` laid over the other view's `merged` blob of face and hand
+    (`face` where its face's skin may lie), along the epipolar line of its centre within
+    `reach_mm` of `shoulder_mm`: (placement, the laid pixels (xs, ys) before their shift, the
+    pair's triangulation), or None where it lies nowhere.
+
+    The other view sees the hand larger as its scale there is (`view_scales`, and
+    `_FIT_SCALES` about that): first at the ray's point nearest the shoulder, then again at the
+    point the first placement gave."""
+    o = 1 - c
+    cam, other = rig.camera(CAMERAS[c]), rig.camera(CAMERAS[o])
+    shifts = epipolar_shifts(part.uv_px, cam, other, shoulder_mm, reach_mm)
+    at = point_on_ray_near(cam, part.uv_px, shoulder_mm)
+    for _ in range(2):
+        scales = view_scales(at, rig)
+        best = None
+        for k in _FIT_SCALES:
+            pixels = scaled_pixels(part.xs, part.ys, part.uv_px, k * scales[o] / scales[c])
+            fit = place_whole_hand(*pixels, merged, face, shifts)
+            if fit is not None and (best is None or fit.score > best[0].score):
+                best = (fit, pixels)
+        if best is None:
+            return None
+        fit, (xs, ys) = best
+        uv = [part.uv_px, part.uv_px]
+        uv[o] = part.uv_px + fit.shift_px
+        tri = triangulation.triangulate(uv[0][None], uv[1][None], rig, refine=False)
+        at = tri.points_mm[0]
+    return fit, (xs, ys), tri
+
+
+def _hand_fitted_over_face(blobs: tuple[SkinBlobs, SkinBlobs],
+                           own_blobs: tuple[SkinBlobs, SkinBlobs], face_blobs: tuple[int, int],
+                           hand_win, face_mm: np.ndarray, state: SegmentState, rig: StereoRig,
+                           seg: SegmentSettings, subject: Subject, shoulder_mm: np.ndarray,
+                           ends_arm=None):
+    """A hand one view sees whole and apart from the face, found in the other where it is one
+    blob with that face: (blobs, left index, right index, that view, shift px), or None.
+
+    `face_blobs` are each view's blob of the face (-1 for none), `face_mm` where the face is
+    (its remembered skin is placed at its projection). The whole hand is a hand-shaped blob in
+    its window of the usual area; its pixels are laid along the epipolar line of its centre over
+    the other view's face blob (`_placed_from`), and taken where they fit and the pair is
+    within arm's reach of a shoulder (and, given `ends_arm`, ends a legal arm). The other view's
+    blob is the placed hand on its skin; its centre is the whole one's moved by the shift.
+    """
+    size = rig.image_size_px
+    shoulders = np.asarray(shoulder_mm, np.float64).reshape(-1, 3)
+    shoulders = shoulders[np.all(np.isfinite(shoulders), axis=1)]
+    reach = subject.upper_arm_mm + subject.forearm_mm + seg.reach_tolerance_mm
+    rel = seg.skin.min_relative_intensity
+    best = None
+    for c in range(2):
+        o, m = 1 - c, face_blobs[1 - c]
+        if m < 0 or state.face_shapes[o] is None or not len(shoulders):
+            continue
+        anchor = rig.camera(CAMERAS[o]).project(np.asarray(face_mm, float)[None])[0]
+        face = face_shape_mask(state.face_shapes[o], anchor, size, margin_px=1)
+        merged = np.zeros(size[::-1], bool)
+        mx, my = blob_pixels(blobs[o], m)
+        merged[my, mx] = True
+        cands = shape_fits(own_blobs[c], seg.hand) & in_window(own_blobs[c], *hand_win[c])
+        if 0 <= face_blobs[c] < len(cands):
+            cands[face_blobs[c]] = False
+        for k in np.flatnonzero(cands):
+            part = measure_part(own_blobs[c], int(k), min_relative_intensity=rel,
+                                follow_thick=True)
+            if not part.xs.size or not _usual_area(part.area_px, state.hand_areas[c]):
+                continue
+            for s in shoulders:
+                got = _placed_from(part, c, merged, face, s, reach, rig)
+                if got is None:
+                    continue
+                fit, pixels, tri = got
+                X = tri.points_mm[0]
+                if fit.sure_px < _FIT_MIN_SURE * part.area_px or fit.covered < _FIT_MIN_COVERED \
+                        or fit.spill > _FIT_MAX_SPILL:
+                    continue
+                if not (tri.reproj_px[0] <= seg.pair_max_reproj_px and X[2] > 0
+                        and np.linalg.norm(X[None] - shoulders, axis=1).min() <= reach):
+                    continue
+                if ends_arm is not None and not np.isfinite(ends_arm(X[None])[0]):
+                    continue
+                if best is None or fit.score > best[0]:
+                    best = (fit.score, c, int(k), pixels, fit)
+                break
+    if best is None:
+        return None
+    _, c, k, (xs, ys), fit = best
+    o = 1 - c
+    step = np.round(fit.shift_px).astype(np.int64)
+    xs, ys = xs + step[0], ys + step[1]
+    inside = (xs >= 0) & (xs < size[0]) & (ys >= 0) & (ys < size[1])
+    placed = np.zeros(size[::-1], bool)
+    placed[ys[inside], xs[inside]] = True
+    placed &= blobs[o].mask
+    image = blobs[o].image_bgr if blobs[o].image_bgr.size else None
+    found = find_blobs(placed, downsample=seg.downsample, min_cell_fill=seg.min_cell_fill,
+                       intensity=blobs[o].intensity, image_bgr=image)
+    if not len(found):
+        return None
+    out, idx = [own_blobs[0], own_blobs[1]], [k, k]
+    out[o], idx[o] = found, int(np.argmax(found.areas_px))
+    return (out[0], out[1]), idx[0], idx[1], o, fit.shift_px
+
+
+# A hand split off the face lies well off the whole hand placed there from the other view where
+# more than this share of either lies off the other grown by `_PLACED_GROWTH_PX` (a split that
+# follows the hand's edge: at most 9 % in hard 1679 frames 92-105).
+_SPLIT_OFF_PLACED = 0.2
+_PLACED_GROWTH_PX = 1
+
+
+def _share_off(mask: np.ndarray, other: np.ndarray) -> float:
+    """Share of `mask`'s pixels off `other` grown by `_PLACED_GROWTH_PX` (0 for an empty one)."""
+    n = int(mask.sum())
+    if n == 0:
+        return 0.0
+    grown = cv2.dilate(other.astype(np.uint8), np.ones((2 * _PLACED_GROWTH_PX + 1,) * 2,
+                                                       np.uint8)).astype(bool)
+    return float((mask & ~grown).sum()) / n
+
+
+def _split_took_face(split: tuple[SkinBlobs, SkinBlobs], idx: tuple[int, int], fitted,
+                     seg: SegmentSettings) -> bool:
+    """Does the hand split off the face (`split`, `idx`) in the view where `fitted` (from
+    `_hand_fitted_over_face`) placed it lie well off that placement (`_SPLIT_OFF_PLACED`)? A
+    split along the edges measures the hand there itself, where it finds the edge; where it
+    follows the face's features instead, a third of the face can come with it (hard 1790 frames
+    91-94: 1744 px for a hand of 1063, 8-10 px towards the face), or a quarter of the hand stay
+    with the face."""
+    blobs, _, _, o, _ = fitted
+    placed = blobs[o].mask
+    part = measure_part(split[o], idx[o], min_relative_intensity=seg.skin.min_relative_intensity,
+                        follow_thick=True)
+    if not part.xs.size:
+        return True
+    mine = np.zeros(placed.shape, bool)
+    mine[part.ys, part.xs] = True
+    return max(_share_off(mine, placed), _share_off(placed, mine)) > _SPLIT_OFF_PLACED
+
+
 def blobs_off_the_face(blobs: tuple[SkinBlobs, SkinBlobs], frames_bgr: tuple[np.ndarray, ...],
                        head_mm: np.ndarray, templates: tuple[BodyTemplate, BodyTemplate],
                        rig: StereoRig, seg: SegmentSettings, subject: Subject,
@@ -1198,6 +1358,21 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         if found is not None:
             hand_blobs, di, dj = found
             on_face = True
+    # A hand on one view's face that the other view sees apart: that whole hand, laid along the
+    # epipolar line over the face's blob, where no hand was found or where the split took in
+    # some of the face (hard 1790 frames 87-95: lost in 3, 45-84 mm off in 5).
+    fitted = None   # (view, shift px): the hand there is the other view's whole one, moved
+    if seg.hand_on_face and (settled or np.all(np.isfinite(head_mm))) \
+            and (min(di, dj) < 0 or on_face):
+        face_mm = state.agreed_head_mm if settled else arm_head
+        face_blobs = tuple(head_idx[c] if head_idx[c] >= 0 else not_hand[c] for c in range(2))
+        got = _hand_fitted_over_face(blobs, own_blobs, face_blobs, hand_win, face_mm, state,
+                                     rig, seg, subject, shoulder, ends_arm)
+        if got is not None and (min(di, dj) < 0
+                                or _split_took_face(hand_blobs, (di, dj), got, seg)):
+            hand_blobs, di, dj = got[:3]
+            fitted = got[3:]
+            on_face = True
     hand_idx = (di, dj)
 
     views, head_px, hand_px = [], [], []
@@ -1252,6 +1427,9 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         for c in range(2):
             fixed = complete_cut_centre(uv[c], part[c], uv[1 - c], part[1 - c], size)
             views[c] = replace(views[c], **{("head_px", "hand_px")[k]: fixed})
+    if fitted is not None:
+        o, shift = fitted
+        views[o] = replace(views[o], hand_px=np.asarray(views[1 - o].hand_px, float) + shift)
     measured = list(views)   # what the blob predictors follow: the images, not a fix
     face_held = on_face and settled
     if face_held:

@@ -1309,6 +1309,82 @@ def test_a_hand_over_the_face_in_its_colour_is_split_from_it_along_its_edge(sett
         assert np.linalg.norm(part.uv_px - centre) < 2.0, (c, part.uv_px, centre)
 
 
+def _hand_onto_the_left_face(rig, settings, monkeypatch=None):
+    """A hand apart from both faces (frames 0-5), then moving (6-9) onto the left view's face,
+    half over its edge, where it stays (10-15); the right view, further round, sees it apart.
+    Hand and face are one plain skin: nothing but their outline tells them apart. The
+    results, and the hand's point per frame."""
+    import cv2
+
+    from armcap_cli.face_memory import point_on_ray_near
+
+    head = np.array([0.0, -150.0, 1800.0])
+    left = rig.camera("left")
+    face_uv = left.project(head[None])[0]
+    on_face = point_on_ray_near(left, face_uv + [-20.0, 8.0], head + [0.0, 0.0, -400.0])
+    apart = on_face + [-110.0, 0.0, 0.0]
+
+    def hand(k):
+        w = min(max((k - 5) / 5.0, 0.0), 1.0)
+        return (1.0 - w) * apart + w * on_face
+
+    def dress(k, images):
+        for c, cam in enumerate(segmentation.CAMERAS):
+            camera = rig.camera(cam)
+            u, v = camera.project(hand(k)[None])[0]
+            cv2.ellipse(images[c], (int(round(u)), int(round(v))),
+                        (_seen_px(camera, hand(k), 30.0)[0], _seen_px(camera, hand(k), 42.0)[1]),
+                        0, 0, 360, SKIN_BGR, -1)
+
+    # The scene's own hand disc is put out of sight: this hand is drawn to its size per view.
+    results, _ = _segment_person(rig, settings, head, np.array([5000.0, 0.0, 1000.0]), 16,
+                                 dress)
+    return results, hand
+
+
+def test_a_hand_on_one_face_is_placed_there_from_the_other_view_that_sees_it_whole(
+        settings, rig, monkeypatch) -> None:
+    # Hard 1790 frames 87-95: the hand over the left face's edge, one blob of skin with it,
+    # apart from the face in the right view. The split along the image's edges left the hand
+    # with a third of the face (8-10 px towards it, 45-84 mm off) or found none. The right
+    # view's hand, slid along its epipolar line, covers the skin off the face and stays on the
+    # blob at one place: there.
+    results, hand = _hand_onto_the_left_face(rig, settings)
+    for k in range(10, 16):
+        res = results[k]
+        assert res.views[0].hand_blob >= 0 and res.views[1].hand_blob >= 0, k
+        assert np.linalg.norm(res.hand_mm - hand(k)) < 6.0, (k, res.hand_mm - hand(k))
+    # Without the placement the hand there is lost or off by centimetres.
+    monkeypatch.setattr(segmentation, "_hand_fitted_over_face", lambda *a, **k: None)
+    without, _ = _hand_onto_the_left_face(rig, settings)
+    errors = [np.linalg.norm(r.hand_mm - hand(k)) for k, r in enumerate(without)][10:]
+    assert max(errors) > 25.0, errors
+
+
+def test_a_split_is_kept_unless_it_lies_well_off_the_hand_placed_from_the_other_view(settings
+                                                                                    ) -> None:
+    # The split measures the hand in its own view; the placement carries the other view's shape
+    # over. Where the split is the placed hand (give or take its rim) it stays; where a third
+    # of the face came with it, the placement is taken.
+    import cv2
+
+    seg = settings.segment
+
+    def blobs_of(mask):
+        return skin_blobs.find_blobs(mask, downsample=seg.downsample)
+
+    hand = np.zeros((480, 640), np.uint8)
+    cv2.ellipse(hand, (300, 220), (16, 24), 20, 0, 360, 1, -1)
+    rim = cv2.dilate(hand, np.ones((3, 3), np.uint8)) > 0   # a pixel more all round
+    with_face = (hand > 0).copy()
+    with_face[200:250, 310:345] = True
+    apart = blobs_of(np.zeros((480, 640), bool))
+    placed = ((apart, blobs_of(hand > 0)), 0, 0, 1, np.zeros(2))
+    for split, took in ((rim, False), (hand > 0, False), (with_face, True)):
+        found = (apart, blobs_of(split))
+        assert segmentation._split_took_face(found, (0, 0), placed, seg) is took
+
+
 @pytest.mark.parametrize("cut_hi", [True, False])
 def test_a_face_hidden_on_one_side_is_centred_from_its_free_edge(cut_hi: bool) -> None:
     # A face 60 px across in one view, 0.8 times as wide in the other with its far 35 % hidden:
