@@ -8,7 +8,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from armcap_cli import geometry
 from armcap_cli.arrays import frozen
 from armcap_cli.rig import CAMERAS, StereoRig
 
@@ -97,8 +96,7 @@ def faces_agree(area_left_px: float, area_right_px: float, head_mm: np.ndarray,
 
 def point_on_ray_near(camera, uv_px: np.ndarray, near_mm: np.ndarray) -> np.ndarray:
     """(3,) the point of the viewing ray of pixel `uv_px` (distorted) closest to `near_mm`."""
-    xy = geometry.undistort_pixels(np.asarray(uv_px, np.float64)[None], camera.K, camera.dist)[0]
-    d = camera.R_cam_from_world.T @ np.array([xy[0], xy[1], 1.0])
+    d = camera.ray_direction(uv_px)
     o = camera.centre_world_mm
     return o + d * float(np.dot(near_mm - o, d) / np.dot(d, d))
 

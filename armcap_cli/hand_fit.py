@@ -16,8 +16,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from armcap_cli import geometry
-
 # The skin off the face is opened with a square of this side (px): the face's rim moves a
 # pixel or two from its remembered shape, and those slivers are no hand.
 _SLIVER_PX = 3
@@ -75,24 +73,23 @@ def scaled_pixels(xs: np.ndarray, ys: np.ndarray, centre_px: np.ndarray,
             np.round(cy + sy * (y - cy)).astype(np.int64))
 
 
-def place_whole_hand(xs: np.ndarray, ys: np.ndarray, merged: np.ndarray, face: np.ndarray,
+def place_whole_hand(xs: np.ndarray, ys: np.ndarray, merged: np.ndarray, sure: np.ndarray,
                      shifts_px: np.ndarray) -> Placement | None:
     """The shift among `shifts_px` that lays the whole hand's pixels (`xs`, `ys`, (N,) int,
     in its own view) best over the other view's merged blob, refined to a sub-pixel by a
     parabola through the scores about it; None where no skin of that blob lies off the face or
     no shift is given.
 
-    `merged` (H, W) bool is the other view's skin blob of face and hand, `face` (H, W) bool
-    where its face's skin may lie, `shifts_px` (K, 2) int the shifts to try (the epipolar line
-    of the hand's centre, `epipolar_shifts`). A placement scores the sure hand's pixels it
-    covers (`sure_hand`) less its own pixels off the merged skin: one slid towards the face
+    `merged` (H, W) bool is the other view's skin blob of face and hand, `sure` (H, W) bool
+    the part of it that is surely the hand (`sure_hand`), `shifts_px` (K, 2) int the shifts to
+    try (the epipolar line of the hand's centre, `epipolar_shifts`). A placement scores the
+    sure hand's pixels it covers less its own pixels off the merged skin: one slid towards the face
     leaves sure hand bare, one slid away leaves the skin. Counted in the sure hand's pixels,
     the score compares hands of different sizes too: one larger than the hand gains sure
     pixels only where the face's rim left some, and loses one for each pixel it spills.
     """
     xs, ys = np.asarray(xs, np.int64), np.asarray(ys, np.int64)
     shifts = np.asarray(shifts_px, np.int64).reshape(-1, 2)
-    sure = sure_hand(merged, face)
     n_sure = int(sure.sum())
     if n_sure == 0 or not len(shifts) or not xs.size:
         return None
@@ -130,8 +127,7 @@ def epipolar_shifts(uv_px: np.ndarray, camera, other, near_mm: np.ndarray, reach
     in `other`: its ray's points within `reach_mm` of `near_mm` (a shoulder), projected, to the
     nearest pixel and `band_px` each way about it (calibration's own error); empty where the
     ray passes further off. `camera`, `other`: `rig.CameraModel`."""
-    xy = geometry.undistort_pixels(np.asarray(uv_px, np.float64)[None], camera.K, camera.dist)[0]
-    d = camera.R_cam_from_world.T @ np.array([xy[0], xy[1], 1.0])
+    d = camera.ray_direction(uv_px)
     d /= np.linalg.norm(d)
     o = camera.centre_world_mm
     along = float(np.dot(np.asarray(near_mm, np.float64) - o, d))

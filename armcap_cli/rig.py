@@ -40,6 +40,12 @@ class CameraModel:
         return geometry.project(geometry.to_camera(points_world_mm, self.R_cam_from_world,
                                                    self.t_cam_from_world_mm), self.K, self.dist)
 
+    def ray_direction(self, uv_px: np.ndarray) -> np.ndarray:
+        """(3,) world direction (not of unit length) of the viewing ray through the distorted
+        pixel `uv_px`; the ray starts at `centre_world_mm`."""
+        xy = geometry.undistort_pixels(np.asarray(uv_px, np.float64)[None], self.K, self.dist)[0]
+        return self.R_cam_from_world.T @ np.array([xy[0], xy[1], 1.0])
+
     def depth_mm(self, points_world_mm: np.ndarray) -> np.ndarray:
         """World points (..., 3) -> their depth (...,) along this camera's optical axis, mm."""
         return geometry.to_camera(points_world_mm, self.R_cam_from_world,

@@ -63,7 +63,7 @@ from armcap_cli.foreground import (
     foreground_mask,
     room_change,
 )
-from armcap_cli.hand_fit import epipolar_shifts, place_whole_hand, scaled_pixels
+from armcap_cli.hand_fit import epipolar_shifts, place_whole_hand, scaled_pixels, sure_hand
 from armcap_cli.rig import CAMERAS, StereoRig
 from armcap_cli.skin_blobs import (
     BlobPart,
@@ -786,10 +786,10 @@ _FIT_MAX_SPILL = 0.25
 _FIT_SCALES = (0.85, 0.92, 1.0, 1.08, 1.17)
 
 
-def _placed_from(part: BlobPart, c: int, merged: np.ndarray, face: np.ndarray,
+def _placed_from(part: BlobPart, c: int, merged: np.ndarray, sure: np.ndarray,
                  shoulder_mm: np.ndarray, reach_mm: float, rig: StereoRig):
     """View `c`'s whole hand `part` laid over the other view's `merged` blob of face and hand
-    (`face` where its face's skin may lie), along the epipolar line of its centre within
+    (`sure`: its skin off the face, `sure_hand`), along the epipolar line of its centre within
     `reach_mm` of `shoulder_mm`: (placement, the laid pixels (xs, ys) before their shift, the
     pair's triangulation), or None where it lies nowhere.
 
@@ -805,7 +805,7 @@ def _placed_from(part: BlobPart, c: int, merged: np.ndarray, face: np.ndarray,
         best = None
         for k in _FIT_SCALES:
             pixels = scaled_pixels(part.xs, part.ys, part.uv_px, k * scales[o] / scales[c])
-            fit = place_whole_hand(*pixels, merged, face, shifts)
+            fit = place_whole_hand(*pixels, merged, sure, shifts)
             if fit is not None and (best is None or fit.score > best[0].score):
                 best = (fit, pixels)
         if best is None:
@@ -848,6 +848,7 @@ def _hand_fitted_over_face(blobs: tuple[SkinBlobs, SkinBlobs],
         merged = np.zeros(size[::-1], bool)
         mx, my = blob_pixels(blobs[o], m)
         merged[my, mx] = True
+        sure = sure_hand(merged, face)
         cands = shape_fits(own_blobs[c], seg.hand) & in_window(own_blobs[c], *hand_win[c])
         if 0 <= face_blobs[c] < len(cands):
             cands[face_blobs[c]] = False
@@ -857,7 +858,7 @@ def _hand_fitted_over_face(blobs: tuple[SkinBlobs, SkinBlobs],
             if not part.xs.size or not _usual_area(part.area_px, state.hand_areas[c]):
                 continue
             for s in shoulders:
-                got = _placed_from(part, c, merged, face, s, reach, rig)
+                got = _placed_from(part, c, merged, sure, s, reach, rig)
                 if got is None:
                     continue
                 fit, pixels, tri = got

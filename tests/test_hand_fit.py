@@ -25,6 +25,11 @@ def _line_shifts(dy: int, x_from: int, x_to: int) -> np.ndarray:
     return np.stack([np.concatenate([xs] * 3), np.repeat([dy - 1, dy, dy + 1], len(xs))], axis=1)
 
 
+def _place(xs, ys, merged, face, shifts):
+    """`place_whole_hand` with the sure hand of `merged` off `face`, as segmentation gives it."""
+    return hand_fit.place_whole_hand(xs, ys, merged, hand_fit.sure_hand(merged, face), shifts)
+
+
 def test_the_whole_hand_lies_where_it_covers_the_hand_off_the_face_and_stays_on_skin() -> None:
     # A tilted hand over the face's left edge: one blob of skin with it. The other view sees
     # the same hand apart, 150 px left and 25 px up. Slid along that line, it covers all of the
@@ -35,7 +40,7 @@ def test_the_whole_hand_lies_where_it_covers_the_hand_off_the_face_and_stays_on_
     merged = face | _ellipse(hand_here)
     whole = _ellipse((150, 197))
     ys, xs = np.nonzero(whole)
-    fit = hand_fit.place_whole_hand(xs, ys, merged, face, _line_shifts(25, 60, 220))
+    fit = _place(xs, ys, merged, face, _line_shifts(25, 60, 220))
     assert fit is not None
     assert np.abs(fit.shift_px - (150, 25)).max() < 0.5
     assert fit.covered > 0.95 and fit.spill < 0.02
@@ -47,18 +52,18 @@ def test_a_hand_wholly_inside_the_face_is_placed_nowhere() -> None:
     # Nothing of it stands off the face: no place is surer than another.
     face = _face()
     ys, xs = np.nonzero(_ellipse((150, 197), axes=(10, 14)))
-    assert hand_fit.place_whole_hand(xs, ys, face, face, _line_shifts(25, 60, 220)) is None
+    assert _place(xs, ys, face, face, _line_shifts(25, 60, 220)) is None
     # A sliver along the face's rim (its shape remembered a pixel off) is no hand either.
     rim = face.copy()
     rim[180:248, 299] = True
-    assert hand_fit.place_whole_hand(xs, ys, rim, face, _line_shifts(25, 60, 220)) is None
+    assert _place(xs, ys, rim, face, _line_shifts(25, 60, 220)) is None
 
 
 def test_a_placement_near_the_image_border_is_scored_on_what_lies_inside() -> None:
     face = _face(x0=20, y0=180)
     merged = face | _ellipse((14, 222))   # the hand over the face and off the image's left
     ys, xs = np.nonzero(_ellipse((150, 197)))
-    fit = hand_fit.place_whole_hand(xs, ys, merged, face, _line_shifts(25, -180, 40))
+    fit = _place(xs, ys, merged, face, _line_shifts(25, -180, 40))
     assert fit is not None and np.abs(fit.shift_px - (-136, 25)).max() < 0.5
 
 
