@@ -390,7 +390,7 @@ _NECK_SLACK_PX = 2.0
 
 def thickest_piece(part: BlobPart) -> BlobPart:
     """The part cut at its necks: the largest piece of what a disc of half its largest
-    inscribed radius fits in (an opening, as `_as_thick_as`), with the pixels within
+    inscribed radius fits in (an opening), with the pixels within
     `_NECK_SLACK_PX` of it; `part` itself when nothing is cut off. Two hands that touch are
     one piece joined by a neck a fifth as thick as the hand (easy 1698's right view, frames
     96-102: 8 px of a 44 px hand); the other hand may be thinner than the disc and vanish. It
@@ -518,8 +518,11 @@ def blob_cells_of(blobs: SkinBlobs, index: int, *, grow: int = 0) -> np.ndarray:
     return _cells_in_px(cells.astype(bool), f, h, w)
 
 
-# How many coarse cells beyond a blob's ring of empty cells `blob_pixels` follows its skin.
+# How many coarse cells beyond a blob's ring of empty cells `blob_pixels` follows its skin: a
+# face's or a cut hand's, and a hand's inside the image (an edge-on hand 60 px long keeps three
+# of its columns of cells at downsample 8, and its fingertips lie three cells further out).
 _REACH_CELLS = 2
+_HAND_REACH_CELLS = 3
 
 
 # A part followed beyond a cut blob's cells must have the blob's chromaticity within this: a
@@ -537,9 +540,13 @@ def _half_inscribed_disc(own: np.ndarray, min_px: int = 1) -> np.ndarray:
 
 def _as_thick_as(own: np.ndarray, skin: np.ndarray, min_px: int) -> np.ndarray:
     """(h, w) bool: the part of `skin` that a disc of half the largest inscribed radius of
-    `own` (h, w) bool, and `min_px` across at least, fits in (an opening)."""
-    return cv2.morphologyEx(skin.astype(np.uint8), cv2.MORPH_OPEN,
-                            _half_inscribed_disc(own, min_px)).astype(bool)
+    `own` (h, w) bool, and `min_px` across at least, fits in (an opening), with the skin within
+    the disc's reach of it: the tips of a hand more curved than the disc, which the opening
+    drops (standard 1792 frame 36 at downsample 8: 40 px of fingertip, 1.3 px in u, 36 mm in
+    depth). A thinner stripe keeps no more than that reach of its root."""
+    disc = _half_inscribed_disc(own, min_px)
+    thick = cv2.morphologyEx(skin.astype(np.uint8), cv2.MORPH_OPEN, disc)
+    return cv2.dilate(thick, disc).astype(bool) & skin
 
 
 def _same_colour(blobs: SkinBlobs, own: np.ndarray, far: np.ndarray,
@@ -582,13 +589,15 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
     blob's colour (`_same_colour`: a sleeve's skin-coloured stripe is not). A face is followed
     the same way (`follow`): what joins it beyond its cells is its own, a corner or a chin the
     opening took (easy 1101's head sat 0.5 px off in one view, 19 mm in depth, without them).
-    A hand inside the image (`follow_thick`) is followed only through skin at least half as
-    thick as its own (a disc of half its largest inscribed radius fits, partly over its ring):
-    what joins it there is as often a shirt's skin-coloured stripe, thinner than the hand,
-    that the opening cut off; a hand seen edge-on, two or three cells thick, loses its tapered
-    ends to the opening, and they are as thick as that (easy 1607's right view kept 5 of its
-    cells, 57 % of the hand). What of a stripe lies in the ring is cut off as in
-    `split_thin_tails` (easy 1634 at downsample 8: hand median 15.8 -> 8.7 mm).
+    A hand inside the image (`follow_thick`) is followed for `_HAND_REACH_CELLS` cells, only
+    through skin at least half as thick as its own (a disc of half its largest inscribed
+    radius fits, partly over its ring) and what lies within that disc's reach of it (the
+    tips): what joins it there is as often a shirt's skin-coloured stripe, thinner than the
+    hand, that the opening cut off; a hand seen edge-on, two or three cells thick, loses its
+    tapered ends to the opening, and they are as thick as that (easy 1607's right view kept 5
+    of its cells, 57 % of the hand). What of a stripe lies in the ring is cut off as in
+    `split_thin_tails` (easy 1634 at downsample 8: hand median 15.8 -> 8.7 mm). Its ring's
+    skin counts only where it is joined (4-connected) to the skin of its cells.
     """
     f = blobs.downsample
     h, w = blobs.mask.shape
@@ -596,7 +605,7 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
     x0, y0, x1, y1 = (int(v) for v in blobs.bboxes_px[index])
     cut = x0 <= 0 or y0 <= 0 or x1 >= w or y1 >= h
     followed = follow or follow_thick or cut
-    pad = 1 + _REACH_CELLS if followed else 1
+    pad = 1 + (_REACH_CELLS if follow or cut else _HAND_REACH_CELLS) if followed else 1
     cx0, cy0 = max(x0 // f - pad, 0), max(y0 // f - pad, 0)
     cx1, cy1 = min(-(-x1 // f) + pad, wc), min(-(-y1 // f) + pad, hc)
     lab = blobs.labels[cy0:cy1, cx0:cx1]
@@ -611,6 +620,15 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
 
     skin = blobs.mask[fy0:fy1, fx0:fx1]
     sel = full(ring) & skin
+    if follow_thick and not follow:
+        # A hand's ragged edge is joined to its skin; specks of a skin-coloured panel behind it
+        # that changed with the camera's noise are not (hard 1793 frames 72-85 at 8: 146 of
+        # them beside the left view's fingertips, 1 px in u, 30-50 mm in depth).
+        n, comp = cv2.connectedComponents(sel.astype(np.uint8), connectivity=4)
+        joined = np.zeros(n, bool)
+        joined[np.unique(comp[full(own > 0) & skin])] = True
+        joined[0] = False
+        sel &= joined[comp]
     if followed and sel.any():
         reach = cv2.dilate(own, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8)).astype(bool) \
             & (lab == 0) & ~ring

@@ -1814,6 +1814,61 @@ def test_an_edge_on_hand_and_a_short_finger_of_its_colour_stay_whole(downsample:
     assert split.centroids_px[_blob_over(split, (240, 120))][1] < 118.0
 
 
+@pytest.mark.parametrize("axes, offset", [((30, 9), (3, 5)), ((32, 10), (5, 3)),
+                                          ((34, 9), (2, 2)), ((30, 8), (5, 3)),
+                                          ((36, 11), (0, 0))])
+def test_an_edge_on_hands_fingertips_beyond_its_ring_are_followed(axes, offset) -> None:
+    # Standard 1792 frames 27-37 at downsample 8: an edge-on hand 60-72 px long and 16-22 px
+    # thick keeps three or four columns of cells after the grid's opening (a third of it in
+    # the last case). Its tapered ends lie up to three cells past them, beyond the ring (two
+    # cells of reach leave 30 px of the last), and are thinner than the half-hand disc
+    # that the hand's skin is followed through there; an opening by that disc dropped the
+    # fingertips (1-3 % of the hand, up to 0.4 px here, 1.3 px and 36 mm in depth in 1792).
+    # All of the hand's pixels are its own.
+    import cv2
+
+    mask = np.zeros((240, 320), np.uint8)
+    cv2.ellipse(mask, (160 + offset[0], 120 + offset[1]), axes, 3.0, 0, 360, 1, -1)
+    mask = mask > 0
+    blobs = skin_blobs.find_blobs(mask, downsample=8, open_cells=True)
+    hand = _blob_over(blobs, (160 + offset[0], 120 + offset[1]))
+    assert blobs.areas_px[hand] < 0.8 * mask.sum()        # the grid kept only its middle
+    xs, ys = skin_blobs.blob_pixels(blobs, hand, follow_thick=True)
+    got = np.zeros_like(mask)
+    got[ys, xs] = True
+    assert np.array_equal(got, mask)
+
+
+def test_specks_of_skin_colour_beside_a_hand_are_not_its_edge() -> None:
+    # Hard 1793 frames 72-85 at downsample 8: the left view's fingertips lie over a
+    # skin-coloured panel, and specks of it that changed with the camera's noise fall in the
+    # hand's ring of empty cells (146 of them, 1 px in u, 30-50 mm in depth). The hand's own
+    # ragged edge, 1-2 px bumps joined to it, is its skin; the specks, not joined, are not.
+    import cv2
+
+    rng = np.random.default_rng(5)
+    hand = np.zeros((160, 200), np.uint8)
+    cv2.circle(hand, (100, 80), 22, 1, -1)
+    hand = hand > 0
+    yy, xx = np.mgrid[:160, :200]
+    dist = np.hypot(xx - 100, yy - 80)
+    bumps = (dist > 22) & (dist <= 24) & (xx > 110) & (rng.random(hand.shape) < 0.5)
+    _, pieces = cv2.connectedComponents((hand | bumps).astype(np.uint8), connectivity=4)
+    edge = pieces == pieces[80, 100]
+    bumps &= edge
+    specks = (dist >= 26) & (dist <= 34) & (xx > 100) & (rng.random(hand.shape) < 0.2)
+    blobs = skin_blobs.find_blobs(edge | specks, downsample=8, open_cells=True)
+    b = _blob_over(blobs, (100, 80))
+    xs, ys = skin_blobs.blob_pixels(blobs, b, follow_thick=True)
+    got = np.zeros_like(hand)
+    got[ys, xs] = True
+    assert bumps.sum() > 20 and specks.sum() > 100
+    assert np.array_equal(got, edge)
+    # A face's ring keeps what its cells' ring holds: only hands are held to it.
+    xs, ys = skin_blobs.blob_pixels(blobs, b, follow=True)
+    assert np.count_nonzero(specks[ys, xs]) > 0
+
+
 @pytest.mark.parametrize("downsample", [1, 4, 8])
 def test_a_speckled_edge_and_an_off_colour_rim_stay_with_the_hand(downsample: int) -> None:
     # A hand before a skin-coloured wall (hard 1630): along its upper edge the skin mask is
