@@ -570,6 +570,16 @@ def _same_colour(blobs: SkinBlobs, own: np.ndarray, far: np.ndarray,
     return keep[pieces]
 
 
+def _pieces_touching(mask: np.ndarray, seeds: np.ndarray, *, connectivity: int) -> np.ndarray:
+    """(h, w) bool: the pieces of `mask` (h, w) bool, `connectivity` 4 or 8, that hold a pixel
+    of `seeds` (h, w) bool."""
+    n, pieces = cv2.connectedComponents(mask.astype(np.uint8), connectivity=connectivity)
+    hit = np.zeros(n, bool)
+    hit[pieces[seeds]] = True
+    hit[0] = False
+    return hit[pieces]
+
+
 def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float = 0.0,
                 follow: bool = False, follow_thick: bool = False
                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -619,22 +629,18 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
         return _cells_in_px(cells, f, fy1 - fy0, fx1 - fx0)
 
     skin = blobs.mask[fy0:fy1, fx0:fx1]
+    own_skin = full(own > 0) & skin
     sel = full(ring) & skin
     if follow_thick and not follow:
         # A hand's ragged edge is joined to its skin; specks of a skin-coloured panel behind it
         # that changed with the camera's noise are not (hard 1793 frames 72-85 at 8: 146 of
         # them beside the left view's fingertips, 1 px in u, 30-50 mm in depth).
-        n, comp = cv2.connectedComponents(sel.astype(np.uint8), connectivity=4)
-        joined = np.zeros(n, bool)
-        joined[np.unique(comp[full(own > 0) & skin])] = True
-        joined[0] = False
-        sel &= joined[comp]
+        sel = _pieces_touching(sel, own_skin, connectivity=4)
     if followed and sel.any():
         reach = cv2.dilate(own, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8)).astype(bool) \
             & (lab == 0) & ~ring
         if follow_thick and not (follow or cut):
-            far = _as_thick_as(full(own > 0) & skin, full(reach | ring) & skin,
-                               f // 2 + 1) & full(reach)
+            far = _as_thick_as(own_skin, full(reach | ring) & skin, f // 2 + 1) & full(reach)
         else:
             # Only skin thicker than half a cell, which a cell would keep had it fallen within
             # one: not the 1-2 px skin-coloured rims that JPEG and antialiasing leave along a
@@ -642,19 +648,14 @@ def blob_pixels(blobs: SkinBlobs, index: int, *, min_relative_intensity: float =
             k = f // 2 + 1
             far = cv2.morphologyEx((full(reach) & skin).astype(np.uint8), cv2.MORPH_OPEN,
                                    np.ones((k, k), np.uint8)).astype(bool)
-        n, comp = cv2.connectedComponents((sel | far).astype(np.uint8), connectivity=4)
-        touches = np.zeros(n, bool)
-        touches[np.unique(comp[sel])] = True
-        sel |= _same_colour(blobs, full(own > 0) & skin, far & touches[comp], (fx0, fy0))
+        touching = far & _pieces_touching(sel | far, sel, connectivity=4)
+        sel |= _same_colour(blobs, own_skin, touching, (fx0, fy0))
     if follow_thick and not follow and sel.any():
         # A stripe's first cell or two lie in the ring: judged as in `split_thin_tails`, on
         # all the skin the window holds joined to the blob's, they go. Within the blob's own
         # cells a tail's root is the hand's wrist as often as not (the sample's sleeve edges).
-        n, comp = cv2.connectedComponents(skin.astype(np.uint8), connectivity=8)
-        joined = np.zeros(n, bool)
-        joined[np.unique(comp[sel])] = True
-        joined[0] = False
-        sel &= ~(_thin_tails(joined[comp], (fx0 <= 0, fy0 <= 0, fx1 >= w, fy1 >= h),
+        joined = _pieces_touching(skin, sel, connectivity=8)
+        sel &= ~(_thin_tails(joined, (fx0 <= 0, fy0 <= 0, fx1 >= w, fy1 >= h),
                              _window_rg(blobs, fx0, fy0, fx1, fy1), keep_root=True)
                  & ~full(own > 0))
     if min_relative_intensity > 0 and sel.any():
