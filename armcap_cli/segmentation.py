@@ -1318,15 +1318,17 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         # found, where no pose is made anyway; the usual area is its own frames' again after.
         di, dj = -1, -1
     hand_blobs, on_face = own_blobs, False
-    if min(di, dj) < 0 and seg.hand_on_face and seg.body_template \
-            and (settled or np.all(np.isfinite(head_mm))):
-        # The face lies at the last agreed head once it is settled; before that at the last
-        # head found, as for the arm test (measured at full resolution, its views checked):
-        # this frame's pair of faces merged with the hand is off (hard 1618's by 237-265 mm).
-        # Settled, it is looked for in a frame that found no face too: the hand may hide most
-        # of it (hard 1709 at 4, frames 38-48: 13-45 % of the face seen, no face-shaped pair,
-        # and the one blob of hand and face twice the hand's usual area).
-        face_mm = state.agreed_head_mm if settled else arm_head
+    # The face lies at the last agreed head once it is settled; before that at the last head
+    # found, as for the arm test (measured at full resolution, its views checked): this frame's
+    # pair of faces merged with the hand is off (hard 1618's by 237-265 mm). Settled, it is
+    # looked for in a frame that found no face too: the hand may hide most of it (hard 1709 at
+    # 4, frames 38-48: 13-45 % of the face seen, no face-shaped pair, and the one blob of hand
+    # and face twice the hand's usual area). Nowhere while no head has been kept: the first
+    # head found may be a pair the views disagree on (`_PRIOR_MAX_REPROJ_PX`).
+    face_mm = state.agreed_head_mm if settled else arm_head
+    face_known = seg.hand_on_face and (settled or bool(np.all(np.isfinite(head_mm)))) \
+        and bool(np.all(np.isfinite(face_mm)))
+    if min(di, dj) < 0 and face_known and seg.body_template:
 
         def split_off(expected):
             """(blobs, left index, right index) of a whole hand split off the face, or None."""
@@ -1363,9 +1365,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     # epipolar line over the face's blob, where no hand was found or where the split took in
     # some of the face (hard 1790 frames 87-95: lost in 3, 45-84 mm off in 5).
     fitted = None   # (view, shift px): the hand there is the other view's whole one, moved
-    if seg.hand_on_face and (settled or np.all(np.isfinite(head_mm))) \
-            and (min(di, dj) < 0 or on_face):
-        face_mm = state.agreed_head_mm if settled else arm_head
+    if face_known and (min(di, dj) < 0 or on_face):
         face_blobs = tuple(head_idx[c] if head_idx[c] >= 0 else not_hand[c] for c in range(2))
         got = _hand_fitted_over_face(blobs, own_blobs, face_blobs, hand_win, face_mm, state,
                                      rig, seg, subject, shoulder, ends_arm)

@@ -1342,6 +1342,38 @@ def _hand_onto_the_left_face(rig, settings, monkeypatch=None):
     return results, hand
 
 
+def test_a_first_head_the_views_disagree_on_leaves_no_face_to_find_the_hand_on(rig) -> None:
+    # A hand beside the face from the first frame, as large as the face: under the default
+    # face-sized gate the head pair is the left view's face and the right view's hand, 1.1 m too
+    # deep and off the epipolar line, so no head is kept. The hand was then looked for on a face
+    # at that unkept head (NaN), and once the body templates had learnt the face (frame 5)
+    # segment_frame raised ValueError.
+    import cv2
+
+    from armcap_cli.face_memory import point_on_ray_near
+
+    head = np.array([0.0, -150.0, 1800.0])
+    left = rig.camera("left")
+    hand = point_on_ray_near(left, left.project(head[None])[0] + [20.0, 8.0],
+                             head + [0.0, 0.0, -400.0]) + [110.0, 0.0, 0.0]
+
+    def dress(k, images):
+        for c, cam in enumerate(segmentation.CAMERAS):
+            camera = rig.camera(cam)
+            u, v = camera.project(hand[None])[0]
+            cv2.ellipse(images[c], (int(round(u)), int(round(v))),
+                        (_seen_px(camera, hand, 30.0)[0], _seen_px(camera, hand, 42.0)[1]),
+                        0, 0, 360, SKIN_BGR, -1)
+
+    settings = config_mod.load_config().settings
+    results, state = _segment_person(rig, settings, head, np.array([5000.0, 0.0, 1000.0]), 10,
+                                     dress)
+    # The case itself: a head seen in every frame, none kept.
+    assert state.head_frame == 9 and np.all(np.isnan(state.head_mm))
+    assert all(min(r.views[0].head_blob, r.views[1].head_blob) >= 0 for r in results)
+    assert np.all(np.isnan(results[-1].hand_mm))
+
+
 def test_a_hand_on_one_face_is_placed_there_from_the_other_view_that_sees_it_whole(
         settings, rig, monkeypatch) -> None:
     # Hard 1790 frames 87-95: the hand over the left face's edge, one blob of skin with it,
