@@ -822,7 +822,7 @@ def _hand_fitted_over_face(blobs: tuple[SkinBlobs, SkinBlobs],
                            own_blobs: tuple[SkinBlobs, SkinBlobs], face_blobs: tuple[int, int],
                            hand_win, face_mm: np.ndarray, state: SegmentState, rig: StereoRig,
                            seg: SegmentSettings, subject: Subject, shoulder_mm: np.ndarray,
-                           ends_arm=None):
+                           ends_arm=None, *, split: bool = False):
     """A hand one view sees whole and apart from the face, found in the other where it is one
     blob with that face: (blobs, left index, right index, that view, shift px), or None.
 
@@ -832,6 +832,10 @@ def _hand_fitted_over_face(blobs: tuple[SkinBlobs, SkinBlobs],
     the other view's face blob (`_placed_from`), and taken where they fit and the pair is
     within arm's reach of a shoulder (and, given `ends_arm`, ends a legal arm). The other view's
     blob is the placed hand on its skin; its centre is the whole one's moved by the shift.
+
+    With `split`, the whole hand is one split off the face (`blobs_off_the_face`): whole by its
+    outline, it may have left a part of its skin with the face, and it need cover only its
+    share of the usual area of what of the other view's hand lies off the face.
     """
     size = rig.image_size_px
     shoulders = np.asarray(shoulder_mm, np.float64).reshape(-1, 3)
@@ -863,8 +867,10 @@ def _hand_fitted_over_face(blobs: tuple[SkinBlobs, SkinBlobs],
                     continue
                 fit, pixels, tri = got
                 X = tri.points_mm[0]
-                if fit.sure_px < _FIT_MIN_SURE * part.area_px or fit.covered < _FIT_MIN_COVERED \
-                        or fit.spill > _FIT_MAX_SPILL:
+                share = min(1.0, part.area_px / float(np.median(state.hand_areas[c]))) \
+                    if split else 1.0
+                if fit.sure_px < _FIT_MIN_SURE * part.area_px \
+                        or fit.covered < _FIT_MIN_COVERED * share or fit.spill > _FIT_MAX_SPILL:
                     continue
                 if not (tri.reproj_px[0] <= seg.pair_max_reproj_px and X[2] > 0
                         and np.linalg.norm(X[None] - shoulders, axis=1).min() <= reach):
@@ -1328,25 +1334,32 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     face_mm = state.agreed_head_mm if settled else arm_head
     face_known = seg.hand_on_face and (settled or bool(np.all(np.isfinite(head_mm)))) \
         and bool(np.all(np.isfinite(face_mm)))
+    half_split: list = [None, None]   # (view, its blobs off the face) of a one-view split
     if min(di, dj) < 0 and face_known and seg.body_template:
 
         def split_off(expected):
-            """(blobs, left index, right index) of a whole hand split off the face, or None."""
+            """(blobs, left index, right index) of a whole hand split off the face, or None;
+            where the split leaves a whole hand in one view only, that view's blobs are kept
+            in `half_split`."""
             off_face = blobs_off_the_face(blobs, frames_bgr, face_mm, state.body_templates, rig,
                                           seg, subject, state.face_shapes, expected)
             if off_face is None:
                 return None
             si, sj = _choose_hand(off_face, hand_win, (-1, -1), rig, shoulder, seg, subject,
                                   ends_arm)
+            if min(si, sj) < 0:
+                return None
             # Only a whole hand as bright as skin: a piece of it, one with pieces of the face,
             # or hair left over above the face is no hand; a hand partly hidden by the face is
             # whole where its own outline is.
-            if min(si, sj) >= 0 and all(
-                    (_apart_from_face(b, k, fb, fk) or _whole_hand(b, k, h, f, seg))
-                    and _lit_as_face(b, k, fb, fk, seg)
-                    for b, k, h, f, fb, fk in zip(off_face, (si, sj), state.hand_areas, fg,
-                                                  blobs, head_idx, strict=True)):
+            whole = [(_apart_from_face(b, k, fb, fk) or _whole_hand(b, k, h, f, seg))
+                     and _lit_as_face(b, k, fb, fk, seg)
+                     for b, k, h, f, fb, fk in zip(off_face, (si, sj), state.hand_areas, fg,
+                                                   blobs, head_idx, strict=True)]
+            if all(whole):
                 return off_face, si, sj
+            if any(whole) and half_split[0] is None:
+                half_split[:] = [whole.index(True), off_face]
             return None
 
         # The split along the image's edges first; where it leaves no whole hand, or one well
@@ -1369,6 +1382,16 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         face_blobs = tuple(head_idx[c] if head_idx[c] >= 0 else not_hand[c] for c in range(2))
         got = _hand_fitted_over_face(blobs, own_blobs, face_blobs, hand_win, face_mm, state,
                                      rig, seg, subject, shoulder, ends_arm)
+        if got is None and min(di, dj) < 0 and half_split[0] is not None:
+            # On the face in both views, and split off it whole in one only: that view's whole
+            # hand, laid over the other's face (hard 1751 frames 88-94 at 4: the right view's
+            # split took a sliver of the hand, 310 px or none of its 1000).
+            c, off_face = half_split
+            own, faces = list(own_blobs), list(face_blobs)
+            own[c], faces[c] = off_face[c], -1
+            got = _hand_fitted_over_face(blobs, (own[0], own[1]), (faces[0], faces[1]),
+                                         hand_win, face_mm, state, rig, seg, subject, shoulder,
+                                         ends_arm, split=True)
         if got is not None and (min(di, dj) < 0
                                 or _split_took_face(hand_blobs, (di, dj), got, seg)):
             hand_blobs, di, dj = got[:3]

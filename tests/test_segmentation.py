@@ -1393,6 +1393,65 @@ def test_a_hand_on_one_face_is_placed_there_from_the_other_view_that_sees_it_who
     assert max(errors) > 25.0, errors
 
 
+def test_a_hand_split_off_one_face_is_placed_over_the_other_though_it_is_a_piece(settings, rig
+                                                                                 ) -> None:
+    # Hard 1751 frames 88-94 at 4: the hand on the face in both views, split off it whole (by
+    # its outline) in the left view only, 660-810 px of its usual 1000-1200; the right view's
+    # split took a sliver. Laid over the right view's face, the piece covers only half of the
+    # hand there off the face, short of the 60 % asked of a whole hand; it need cover its share.
+    import cv2
+
+    from armcap_cli.face_memory import face_shape, point_on_ray_near
+
+    seg, subject = settings.segment, settings.subject
+    head = np.array([0.0, -150.0, 1800.0])
+    right = rig.camera("right")
+    hand = point_on_ray_near(right, right.project(head[None])[0] + [-30.0, 6.0],
+                             head + [0.0, 0.0, -400.0])
+
+    def disc(camera, X, radius_mm):
+        mask = np.zeros((480, 640), np.uint8)
+        u, v = camera.project(X[None])[0]
+        cv2.ellipse(mask, (int(round(u)), int(round(v))), _seen_px(camera, X, radius_mm), 0, 0,
+                    360, 1, -1)
+        return mask > 0
+
+    left_hand = disc(rig.camera("left"), hand, 40.0)
+    face, right_hand = disc(right, head, 75.0), disc(right, hand, 40.0)
+    fy, fx = np.nonzero(face)
+    state = replace(segmentation.SegmentState(),
+                    face_shapes=(None, face_shape(fx, fy, right.project(head[None])[0])),
+                    hand_areas=((float(left_hand.sum()),) * 5, (float(right_hand.sum()),) * 5))
+    merged = skin_blobs.find_blobs(face | right_hand, downsample=4)
+    assert len(merged) == 1
+
+    def placed(piece, split):
+        own = skin_blobs.find_blobs(piece, downsample=4)
+        got = segmentation._hand_fitted_over_face(
+            (own, merged), (own, merged), (-1, 0), ((None, np.inf), (None, np.inf)), head,
+            state, rig, seg, subject, body.shoulder_from_head(head, subject), split=split)
+        if got is None:
+            return None
+        blobs, i, j, view, _ = got
+        assert view == 1
+        return triangulation.triangulate(blobs[0].centroids_px[i][None],
+                                         blobs[1].centroids_px[j][None], rig,
+                                         refine=False).points_mm[0]
+
+    # The upper half of the left view's hand: its lower half stayed with the face.
+    ys, xs = np.nonzero(left_hand)
+    low = ys > np.median(ys)
+    piece = left_hand.copy()
+    piece[ys[low], xs[low]] = False
+    assert placed(piece, split=False) is None
+    X = placed(piece, split=True)
+    assert X is not None and np.linalg.norm(X - hand) < 40.0, X - hand   # a piece's centre
+    # A whole hand is placed alike either way (its centre a pixel off the drawn disc's here).
+    whole = placed(left_hand, split=False)
+    np.testing.assert_allclose(placed(left_hand, split=True), whole)
+    assert np.linalg.norm(whole - hand) < 20.0, whole - hand
+
+
 def test_a_split_is_kept_unless_it_lies_well_off_the_hand_placed_from_the_other_view(settings
                                                                                     ) -> None:
     # The split measures the hand in its own view; the placement carries the other view's shape
@@ -1975,6 +2034,7 @@ def test_predictor_is_exact_on_constant_acceleration_and_widens_after_misses() -
     assert t.missed(forget_after=t.misses + 1) == blob_prediction.Track2D()   # starts afresh
     assert blob_prediction.search_window(blob_prediction.Track2D(), 0, (640, 480), **kw) == \
         (None, np.inf)
+
 
 
 # ---------------------------------------------------------------------------- silhouette
