@@ -20,14 +20,22 @@ class Track2D:
 
     def predict(self, frame: int) -> np.ndarray | None:
         """Predicted (u, v) at `frame`: second order through the last three observations
-        (constant acceleration), lower order with fewer; the last observation after a miss;
-        None when there is nothing to go by."""
+        (constant acceleration), lower order with fewer, of the last run of consecutive
+        frames; the last observation after a miss; None when there is nothing to go by.
+
+        An observation from before a miss gives no velocity: the track was lost, and what it
+        followed then may have been something else (standard 1780 at 8: the other hand at the
+        image's bottom in frame 0, the hand itself from frame 4; the line through the two sent
+        frame 5's window off the top of the image)."""
         if not self.frames:
             return None
         t = np.array(self.frames, dtype=np.float64)
         p = np.array(self.uv_px, dtype=np.float64)
         if frame - t[-1] > 1:
             return p[-1]  # after a miss, extrapolating a stale velocity overshoots
+        run = np.flatnonzero(np.diff(t) != 1)
+        if run.size:
+            t, p = t[run[-1] + 1:], p[run[-1] + 1:]
         # Lagrange polynomial through the observations, evaluated at `frame`.
         out = np.zeros(2)
         for i in range(len(t)):

@@ -2036,6 +2036,21 @@ def test_predictor_is_exact_on_constant_acceleration_and_widens_after_misses() -
         (None, np.inf)
 
 
+def test_predictor_takes_no_velocity_across_a_miss() -> None:
+    # Standard 1780 at 8: the other hand at the image's bottom in frame 0, then three misses,
+    # then the hand itself in frame 4. The line through frames 0 and 4 put frame 5's window
+    # 100 px above the hand, off the image, and lost it there.
+    t = blob_prediction.Track2D().observed(0, np.array([233.0, 474.0]))
+    for _ in range(3):
+        t = t.missed(forget_after=10)
+    t = t.observed(4, np.array([475.0, 91.0]))
+    assert np.allclose(t.predict(5), [475.0, 91.0])
+    # From the second frame after it, the run since the miss: linear through frames 4 and 5.
+    t = t.observed(5, np.array([480.0, 95.0]))
+    assert np.allclose(t.predict(6), [485.0, 99.0])
+    t = t.observed(6, np.array([486.0, 98.0]))
+    assert np.allclose(t.predict(7), [493.0, 100.0])   # second order through 4, 5 and 6
+
 
 # ---------------------------------------------------------------------------- silhouette
 
@@ -3064,7 +3079,8 @@ def test_a_settled_head_lets_a_frame_that_finds_no_face_look_for_the_hand_on_it(
 
     results, state = _segment_person(rig, settings, head, hand, 20, brighter_hand)
     assert all(min(v.head_blob for v in results[k].views) >= 0 for k in range(12))
-    assert state.agreed_frame == 15      # agreed while it was found: settled when it is not
+    # Agreed while it was found (not in frames 14-15, the hand found on it): settled when not.
+    assert state.agreed_frame == 13
     # The one blob of face and hand is twice the hand's usual area, refused as a hand; without
     # a face found no hand was looked for on it (none in frames 16-19), now it is taken out.
     for k in range(16, 20):
