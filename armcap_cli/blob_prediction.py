@@ -52,8 +52,11 @@ class Track2D:
         return Track2D(frames, uv, 0)
 
     def missed(self, *, forget_after: int) -> Track2D:
-        """One more miss; after `forget_after` misses the track starts afresh (whole image)."""
-        if self.misses + 1 >= forget_after:
+        """One more miss; after `forget_after` misses the track starts afresh (whole image),
+        and so does one seen in a single frame: a find the next frame does not confirm is no
+        track to search about (standard 1780 at 8: the other hand at the image's bottom, taken
+        in frame 0 with nothing to go by, kept the hand's window there for three frames)."""
+        if self.misses + 1 >= forget_after or len(self.frames) == 1:
             return Track2D()
         return Track2D(self.frames, self.uv_px, self.misses + 1)
 

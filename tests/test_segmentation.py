@@ -2039,8 +2039,10 @@ def test_predictor_is_exact_on_constant_acceleration_and_widens_after_misses() -
 def test_predictor_takes_no_velocity_across_a_miss() -> None:
     # Standard 1780 at 8: the other hand at the image's bottom in frame 0, then three misses,
     # then the hand itself in frame 4. The line through frames 0 and 4 put frame 5's window
-    # 100 px above the hand, off the image, and lost it there.
-    t = blob_prediction.Track2D().observed(0, np.array([233.0, 474.0]))
+    # 100 px above the hand, off the image, and lost it there. (Here the track sees the other
+    # hand in frames 0 and 1: one sighting alone it forgets at the miss.)
+    t = blob_prediction.Track2D().observed(0, np.array([230.0, 470.0]))
+    t = t.observed(1, np.array([233.0, 474.0]))
     for _ in range(3):
         t = t.missed(forget_after=10)
     t = t.observed(4, np.array([475.0, 91.0]))
@@ -2050,6 +2052,21 @@ def test_predictor_takes_no_velocity_across_a_miss() -> None:
     assert np.allclose(t.predict(6), [485.0, 99.0])
     t = t.observed(6, np.array([486.0, 98.0]))
     assert np.allclose(t.predict(7), [493.0, 100.0])   # second order through 4, 5 and 6
+
+
+def test_a_track_seen_in_one_frame_only_is_forgotten_at_its_first_miss() -> None:
+    # Standard 1780 at 8: frame 0, with nothing to go by, took the other hand at the image's
+    # bottom; the hand's window stayed about it, growing, for three frames while the hand was
+    # at the top. A find the next frame does not confirm leaves the whole image to search.
+    kw = dict(margin_px=48.0, growth=2.0)
+    once = blob_prediction.Track2D().observed(0, np.array([233.0, 474.0])).missed(forget_after=4)
+    assert once == blob_prediction.Track2D()
+    assert blob_prediction.search_window(once, 1, (640, 480), **kw) == (None, np.inf)
+    # Seen in two frames, a miss (frame 2) widens the window about it.
+    twice = blob_prediction.Track2D().observed(0, np.array([233.0, 474.0])).observed(
+        1, np.array([235.0, 470.0])).missed(forget_after=4)
+    centre, half = blob_prediction.search_window(twice, 3, (640, 480), **kw)
+    assert half == 96.0 and np.allclose(centre, [235.0, 470.0])
 
 
 # ---------------------------------------------------------------------------- silhouette
