@@ -33,9 +33,9 @@ class Track2D:
         p = np.array(self.uv_px, dtype=np.float64)
         if frame - t[-1] > 1:
             return p[-1]  # after a miss, extrapolating a stale velocity overshoots
-        run = np.flatnonzero(np.diff(t) != 1)
-        if run.size:
-            t, p = t[run[-1] + 1:], p[run[-1] + 1:]
+        gaps = np.flatnonzero(np.diff(t) != 1)
+        if gaps.size:   # from the frame after the last gap on
+            t, p = t[gaps[-1] + 1:], p[gaps[-1] + 1:]
         # Lagrange polynomial through the observations, evaluated at `frame`.
         out = np.zeros(2)
         for i in range(len(t)):

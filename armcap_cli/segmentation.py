@@ -861,16 +861,16 @@ def _hand_fitted_over_face(blobs: tuple[SkinBlobs, SkinBlobs],
                                 follow_thick=True)
             if not part.xs.size or not _usual_area(part.area_px, state.hand_areas[c]):
                 continue
+            min_covered = _FIT_MIN_COVERED * (
+                min(1.0, part.area_px / float(np.median(state.hand_areas[c]))) if split else 1.0)
             for s in shoulders:
                 got = _placed_from(part, c, merged, sure, s, reach, rig)
                 if got is None:
                     continue
                 fit, pixels, tri = got
                 X = tri.points_mm[0]
-                share = min(1.0, part.area_px / float(np.median(state.hand_areas[c]))) \
-                    if split else 1.0
-                if fit.sure_px < _FIT_MIN_SURE * part.area_px \
-                        or fit.covered < _FIT_MIN_COVERED * share or fit.spill > _FIT_MAX_SPILL:
+                if fit.sure_px < _FIT_MIN_SURE * part.area_px or fit.covered < min_covered \
+                        or fit.spill > _FIT_MAX_SPILL:
                     continue
                 if not (tri.reproj_px[0] <= seg.pair_max_reproj_px and X[2] > 0
                         and np.linalg.norm(X[None] - shoulders, axis=1).min() <= reach):
