@@ -327,6 +327,25 @@ def _window_cost(uv: np.ndarray, window: tuple[np.ndarray | None, float]) -> np.
     return np.linalg.norm(uv - centre, axis=-1) / half
 
 
+def _window_costs(blobs: tuple[SkinBlobs, SkinBlobs], idx: tuple[int, int], windows) -> float:
+    """The pair `idx`'s `_window_cost` summed over the views (0 in a view without a window)."""
+    return float(sum(_window_cost(b.centroids_px[[k]], w)[0]
+                     for b, k, w in zip(blobs, idx, windows, strict=True)))
+
+
+# A pair whose centres lie further than this off the windows' centres (in half-widths, summed
+# over the views) competes with a hand placed over the face (hard 1775 frame 42 at 8: a skin-
+# coloured check of the sleeve at 2.2, the hand on the left face and whole in the right view at
+# its window's centre; the check's track then lost the hand in frame 43).
+_OFF_WINDOWS = 1.0
+
+
+def _off_windows(blobs: tuple[SkinBlobs, SkinBlobs], idx: tuple[int, int], windows) -> bool:
+    """Is the pair `idx` further than `_OFF_WINDOWS` off the centres of both views' windows?"""
+    return all(w[0] is not None for w in windows) \
+        and _window_costs(blobs, idx, windows) > _OFF_WINDOWS
+
+
 def _choose_head(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
                  changed: tuple[np.ndarray, np.ndarray], seg: SegmentSettings,
                  subject: Subject, prior_mm: np.ndarray | None = None
@@ -1378,7 +1397,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     # epipolar line over the face's blob, where no hand was found or where the split took in
     # some of the face (hard 1790 frames 87-95: lost in 3, 45-84 mm off in 5).
     fitted = None   # (view, shift px): the hand there is the other view's whole one, moved
-    if face_known and (min(di, dj) < 0 or on_face):
+    # A pair found well off both windows may be a check of the sleeve while the hand is on the
+    # face in one view and whole in the other: the placed hand competes, on the windows.
+    far = min(di, dj) >= 0 and not on_face and _off_windows(own_blobs, (di, dj), hand_win)
+    if face_known and (min(di, dj) < 0 or on_face or far):
         face_blobs = tuple(head_idx[c] if head_idx[c] >= 0 else not_hand[c] for c in range(2))
         got = _hand_fitted_over_face(blobs, own_blobs, face_blobs, hand_win, face_mm, state,
                                      rig, seg, subject, shoulder, ends_arm)
@@ -1392,8 +1414,10 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             got = _hand_fitted_over_face(blobs, (own[0], own[1]), (faces[0], faces[1]),
                                          hand_win, face_mm, state, rig, seg, subject, shoulder,
                                          ends_arm, split=True)
-        if got is not None and (min(di, dj) < 0
-                                or _split_took_face(hand_blobs, (di, dj), got, seg)):
+        if got is not None and (min(di, dj) < 0 or (
+                far and _window_costs(got[0], got[1:3], hand_win)
+                < _window_costs(own_blobs, (di, dj), hand_win))
+                or (on_face and _split_took_face(hand_blobs, (di, dj), got, seg))):
             hand_blobs, di, dj = got[:3]
             fitted = got[3:]
             on_face = True

@@ -1309,11 +1309,13 @@ def test_a_hand_over_the_face_in_its_colour_is_split_from_it_along_its_edge(sett
         assert np.linalg.norm(part.uv_px - centre) < 2.0, (c, part.uv_px, centre)
 
 
-def _hand_onto_the_left_face(rig, settings, monkeypatch=None):
+def _hand_onto_the_left_face(rig, settings, monkeypatch=None, *, check_from=None,
+                             check_off_mm=(0.0, 0.0, 0.0)):
     """A hand apart from both faces (frames 0-5), then moving (6-9) onto the left view's face,
     half over its edge, where it stays (10-15); the right view, further round, sees it apart.
-    Hand and face are one plain skin: nothing but their outline tells them apart. The
-    results, and the hand's point per frame."""
+    Hand and face are one plain skin: nothing but their outline tells them apart. From frame
+    `check_from` on, a skin-coloured check of the sleeve, smaller than the hand, lies
+    `check_off_mm` from where the hand stays. The results, and the hand's point per frame."""
     import cv2
 
     from armcap_cli.face_memory import point_on_ray_near
@@ -1335,6 +1337,11 @@ def _hand_onto_the_left_face(rig, settings, monkeypatch=None):
             cv2.ellipse(images[c], (int(round(u)), int(round(v))),
                         (_seen_px(camera, hand(k), 30.0)[0], _seen_px(camera, hand(k), 42.0)[1]),
                         0, 0, 360, SKIN_BGR, -1)
+            if check_from is not None and k >= check_from:
+                check = on_face + np.asarray(check_off_mm, float)
+                u, v = camera.project(check[None])[0]
+                cv2.ellipse(images[c], (int(round(u)), int(round(v))),
+                            _seen_px(camera, check, 18.0), 0, 0, 360, SKIN_BGR, -1)
 
     # The scene's own hand disc is put out of sight: this hand is drawn to its size per view.
     results, _ = _segment_person(rig, settings, head, np.array([5000.0, 0.0, 1000.0]), 16,
@@ -1391,6 +1398,26 @@ def test_a_hand_on_one_face_is_placed_there_from_the_other_view_that_sees_it_who
     without, _ = _hand_onto_the_left_face(rig, settings)
     errors = [np.linalg.norm(r.hand_mm - hand(k)) for k, r in enumerate(without)][10:]
     assert max(errors) > 25.0, errors
+
+
+def test_a_check_of_the_sleeve_off_the_windows_loses_to_the_hand_placed_over_the_face(
+        settings, rig, monkeypatch) -> None:
+    # Hard 1775 frame 42 at 8: the hand on the left view's face, whole at the right view's
+    # window centre; a skin-coloured check of the sleeve in both views, within their windows
+    # but well off their centres, made the only pair and was taken. The hand's track followed
+    # it, and in frame 43 the hand split off the face lay outside the windows. The hand placed
+    # over the face from the right view's whole one lies nearer the windows: it is the hand.
+    off = (40.0, 60.0, 0.0)   # from where the hand comes to rest, in front of the shirt
+    results, hand = _hand_onto_the_left_face(rig, settings, check_from=8, check_off_mm=off)
+    for k in range(8, 16):
+        res = results[k]
+        assert np.linalg.norm(res.hand_mm - hand(k)) < 6.0, (k, res.hand_mm - hand(k))
+    # Without the contest the check is taken as the hand reaches the face, and followed.
+    monkeypatch.setattr(segmentation, "_OFF_WINDOWS", np.inf)
+    without, _ = _hand_onto_the_left_face(rig, settings, check_from=8, check_off_mm=off)
+    for k in range(9, 16):
+        error = np.linalg.norm(without[k].hand_mm - hand(k))
+        assert np.isnan(error) or error > 60.0, (k, error)
 
 
 def test_a_hand_split_off_one_face_is_placed_over_the_other_though_it_is_a_piece(settings, rig
