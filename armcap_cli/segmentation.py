@@ -847,14 +847,18 @@ def _hand_fitted_over_face(blobs: tuple[SkinBlobs, SkinBlobs],
 
     `face_blobs` are each view's blob of the face (-1 for none), `face_mm` where the face is
     (its remembered skin is placed at its projection). The whole hand is a hand-shaped blob in
-    its window of the usual area; its pixels are laid along the epipolar line of its centre over
-    the other view's face blob (`_placed_from`), and taken where they fit and the pair is
-    within arm's reach of a shoulder (and, given `ends_arm`, ends a legal arm). The other view's
-    blob is the placed hand on its skin; its centre is the whole one's moved by the shift.
+    its window of the usual area or larger: a blob of its own, apart from the face, is no piece
+    of the hand, and one that turned towards the camera while on the face grew there unmeasured
+    (hard 1784 frame 67: 2341 px, its last area 909 from before it met the face, 2377 in
+    truth). Its pixels are laid along the epipolar line of its centre over the other view's
+    face blob (`_placed_from`), and taken where they fit and the pair is within arm's reach of
+    a shoulder (and, given `ends_arm`, ends a legal arm). The other view's blob is the placed
+    hand on its skin; its centre is the whole one's moved by the shift.
 
     With `split`, the whole hand is one split off the face (`blobs_off_the_face`): whole by its
     outline, it may have left a part of its skin with the face, and it need cover only its
-    share of the usual area of what of the other view's hand lies off the face.
+    share of the usual area of what of the other view's hand lies off the face. It is not
+    larger than usual: that would be a piece of the face come with it.
     """
     size = rig.image_size_px
     shoulders = np.asarray(shoulder_mm, np.float64).reshape(-1, 3)
@@ -878,7 +882,8 @@ def _hand_fitted_over_face(blobs: tuple[SkinBlobs, SkinBlobs],
         for k in np.flatnonzero(cands):
             part = measure_part(own_blobs[c], int(k), min_relative_intensity=rel,
                                 follow_thick=True)
-            if not part.xs.size or not _usual_area(part.area_px, state.hand_areas[c]):
+            if not part.xs.size or not (_usual_area(part.area_px, state.hand_areas[c]) or (
+                    not split and _larger_than_usual(part.area_px, state.hand_areas[c]))):
                 continue
             min_covered = _FIT_MIN_COVERED * (
                 min(1.0, part.area_px / float(np.median(state.hand_areas[c]))) if split else 1.0)

@@ -1479,6 +1479,62 @@ def test_a_hand_split_off_one_face_is_placed_over_the_other_though_it_is_a_piece
     assert np.linalg.norm(whole - hand) < 20.0, whole - hand
 
 
+def test_a_whole_hand_grown_since_it_was_last_measured_is_placed_over_the_other_face(settings,
+                                                                                   rig) -> None:
+    # Hard 1784 frame 67 at 4 and 8: the hand turned towards the cameras while on a face, its
+    # area not measured there; apart from the right view's face again, 2341 px, more than twice
+    # its last 909 (2377 in truth), and one blob with the left view's face. A blob of its own is
+    # no piece, larger or not: it is placed. A hand split off the face that large is not: a
+    # piece of the face came with it.
+    import cv2
+
+    from armcap_cli.face_memory import face_shape, point_on_ray_near
+
+    seg, subject = settings.segment, settings.subject
+    head = np.array([0.0, -150.0, 1800.0])
+    left = rig.camera("left")
+    hand = point_on_ray_near(left, left.project(head[None])[0] + [-30.0, 6.0],
+                             head + [0.0, 0.0, -400.0])
+
+    def disc(camera, X, radius_mm):
+        mask = np.zeros((480, 640), np.uint8)
+        u, v = camera.project(X[None])[0]
+        cv2.ellipse(mask, (int(round(u)), int(round(v))), _seen_px(camera, X, radius_mm), 0, 0,
+                    360, 1, -1)
+        return mask > 0
+
+    face, left_hand = disc(left, head, 75.0), disc(left, hand, 40.0)
+    right_hand = disc(rig.camera("right"), hand, 40.0)
+    fy, fx = np.nonzero(face)
+    merged = skin_blobs.find_blobs(face | left_hand, downsample=4)
+    own = skin_blobs.find_blobs(right_hand, downsample=4)
+    assert len(merged) == 1 and len(own) == 1
+
+    def placed(last_area, split):
+        state = replace(segmentation.SegmentState(),
+                        face_shapes=(face_shape(fx, fy, left.project(head[None])[0]), None),
+                        hand_areas=((last_area,) * 5, (last_area,) * 5))
+        got = segmentation._hand_fitted_over_face(
+            (merged, own), (merged, own), (0, -1), ((None, np.inf), (None, np.inf)), head,
+            state, rig, seg, subject, body.shoulder_from_head(head, subject), split=split)
+        if got is None:
+            return None
+        blobs, i, j, view, _ = got
+        assert view == 0
+        return triangulation.triangulate(blobs[0].centroids_px[i][None],
+                                         blobs[1].centroids_px[j][None], rig,
+                                         refine=False).points_mm[0]
+
+    area = float(right_hand.sum())
+    usual = placed(area, split=False)
+    assert usual is not None and np.linalg.norm(usual - hand) < 20.0, usual - hand
+    grown = placed(area / 2.6, split=False)
+    assert grown is not None
+    np.testing.assert_allclose(grown, usual)
+    assert placed(area / 2.6, split=True) is None
+    assert placed(area * 2.6, split=False) is None   # a piece of the hand is still no hand
+
+
 def test_a_split_is_kept_unless_it_lies_well_off_the_hand_placed_from_the_other_view(settings
                                                                                     ) -> None:
     # The split measures the hand in its own view; the placement carries the other view's shape
