@@ -1420,14 +1420,34 @@ def test_a_check_of_the_sleeve_off_the_windows_loses_to_the_hand_placed_over_the
         assert np.isnan(error) or error > 60.0, (k, error)
 
 
+def _disc_mask(camera, X, radius_mm):
+    """(480, 640) bool: a disc `radius_mm` across at X as `camera` sees it."""
+    import cv2
+
+    mask = np.zeros((480, 640), np.uint8)
+    u, v = camera.project(X[None])[0]
+    cv2.ellipse(mask, (int(round(u)), int(round(v))), _seen_px(camera, X, radius_mm), 0, 0, 360,
+                1, -1)
+    return mask > 0
+
+
+def _fitted_point(got, rig, *, view: int):
+    """The 3-D point of a `_hand_fitted_over_face` result placed in `view`, or None."""
+    if got is None:
+        return None
+    blobs, i, j, placed_in, _ = got
+    assert placed_in == view
+    return triangulation.triangulate(blobs[0].centroids_px[i][None],
+                                     blobs[1].centroids_px[j][None], rig,
+                                     refine=False).points_mm[0]
+
+
 def test_a_hand_split_off_one_face_is_placed_over_the_other_though_it_is_a_piece(settings, rig
                                                                                  ) -> None:
     # Hard 1751 frames 88-94 at 4: the hand on the face in both views, split off it whole (by
     # its outline) in the left view only, 660-810 px of its usual 1000-1200; the right view's
     # split took a sliver. Laid over the right view's face, the piece covers only half of the
     # hand there off the face, short of the 60 % asked of a whole hand; it need cover its share.
-    import cv2
-
     from armcap_cli.face_memory import face_shape, point_on_ray_near
 
     seg, subject = settings.segment, settings.subject
@@ -1436,15 +1456,8 @@ def test_a_hand_split_off_one_face_is_placed_over_the_other_though_it_is_a_piece
     hand = point_on_ray_near(right, right.project(head[None])[0] + [-30.0, 6.0],
                              head + [0.0, 0.0, -400.0])
 
-    def disc(camera, X, radius_mm):
-        mask = np.zeros((480, 640), np.uint8)
-        u, v = camera.project(X[None])[0]
-        cv2.ellipse(mask, (int(round(u)), int(round(v))), _seen_px(camera, X, radius_mm), 0, 0,
-                    360, 1, -1)
-        return mask > 0
-
-    left_hand = disc(rig.camera("left"), hand, 40.0)
-    face, right_hand = disc(right, head, 75.0), disc(right, hand, 40.0)
+    left_hand = _disc_mask(rig.camera("left"), hand, 40.0)
+    face, right_hand = _disc_mask(right, head, 75.0), _disc_mask(right, hand, 40.0)
     fy, fx = np.nonzero(face)
     state = replace(segmentation.SegmentState(),
                     face_shapes=(None, face_shape(fx, fy, right.project(head[None])[0])),
@@ -1457,13 +1470,7 @@ def test_a_hand_split_off_one_face_is_placed_over_the_other_though_it_is_a_piece
         got = segmentation._hand_fitted_over_face(
             (own, merged), (own, merged), (-1, 0), ((None, np.inf), (None, np.inf)), head,
             state, rig, seg, subject, body.shoulder_from_head(head, subject), split=split)
-        if got is None:
-            return None
-        blobs, i, j, view, _ = got
-        assert view == 1
-        return triangulation.triangulate(blobs[0].centroids_px[i][None],
-                                         blobs[1].centroids_px[j][None], rig,
-                                         refine=False).points_mm[0]
+        return _fitted_point(got, rig, view=1)
 
     # The upper half of the left view's hand: its lower half stayed with the face.
     ys, xs = np.nonzero(left_hand)
@@ -1486,8 +1493,6 @@ def test_a_whole_hand_grown_since_it_was_last_measured_is_placed_over_the_other_
     # its last 909 (2377 in truth), and one blob with the left view's face. A blob of its own is
     # no piece, larger or not: it is placed. A hand split off the face that large is not: a
     # piece of the face came with it.
-    import cv2
-
     from armcap_cli.face_memory import face_shape, point_on_ray_near
 
     seg, subject = settings.segment, settings.subject
@@ -1496,15 +1501,8 @@ def test_a_whole_hand_grown_since_it_was_last_measured_is_placed_over_the_other_
     hand = point_on_ray_near(left, left.project(head[None])[0] + [-30.0, 6.0],
                              head + [0.0, 0.0, -400.0])
 
-    def disc(camera, X, radius_mm):
-        mask = np.zeros((480, 640), np.uint8)
-        u, v = camera.project(X[None])[0]
-        cv2.ellipse(mask, (int(round(u)), int(round(v))), _seen_px(camera, X, radius_mm), 0, 0,
-                    360, 1, -1)
-        return mask > 0
-
-    face, left_hand = disc(left, head, 75.0), disc(left, hand, 40.0)
-    right_hand = disc(rig.camera("right"), hand, 40.0)
+    face, left_hand = _disc_mask(left, head, 75.0), _disc_mask(left, hand, 40.0)
+    right_hand = _disc_mask(rig.camera("right"), hand, 40.0)
     fy, fx = np.nonzero(face)
     merged = skin_blobs.find_blobs(face | left_hand, downsample=4)
     own = skin_blobs.find_blobs(right_hand, downsample=4)
@@ -1517,13 +1515,7 @@ def test_a_whole_hand_grown_since_it_was_last_measured_is_placed_over_the_other_
         got = segmentation._hand_fitted_over_face(
             (merged, own), (merged, own), (0, -1), ((None, np.inf), (None, np.inf)), head,
             state, rig, seg, subject, body.shoulder_from_head(head, subject), split=split)
-        if got is None:
-            return None
-        blobs, i, j, view, _ = got
-        assert view == 0
-        return triangulation.triangulate(blobs[0].centroids_px[i][None],
-                                         blobs[1].centroids_px[j][None], rig,
-                                         refine=False).points_mm[0]
+        return _fitted_point(got, rig, view=0)
 
     area = float(right_hand.sum())
     usual = placed(area, split=False)
