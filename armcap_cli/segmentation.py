@@ -346,6 +346,31 @@ def _off_windows(blobs: tuple[SkinBlobs, SkinBlobs], idx: tuple[int, int], windo
         and _window_costs(blobs, idx, windows) > _OFF_WINDOWS
 
 
+# A hand pair whose blob in one view is more than this times the other's, as the optics make
+# the other's there (`area_ratio`), holds more than the hand in that view.
+_JOINED_AREA_RATIO = 1.5
+
+
+def _face_joined_hand(blobs: tuple[SkinBlobs, SkinBlobs], idx: tuple[int, int], rig: StereoRig,
+                      seg: SegmentSettings) -> int | None:
+    """The view (0 left, 1 right) whose hand blob of the pair `idx` is over `_JOINED_AREA_RATIO`
+    times the other's, as each camera sees a hand at the pair's point, or None. Where no face is
+    found in either view, that blob holds what the hand leaves of the face: hard 1760 frames
+    18-27 at 4, the hand over 65-80 % of the face, the right view's blob 2275 px against the
+    left view's hand of 1464 (the optics 0.9), its centre 18 px off the hand's, 144-254 mm off."""
+    rel = seg.skin.min_relative_intensity
+    areas = [measure_part(b, k, min_relative_intensity=rel, follow_thick=True).area_px
+             for b, k in zip(blobs, idx, strict=True)]
+    pair = triangulation.triangulate(blobs[0].centroids_px[[idx[0]]],
+                                     blobs[1].centroids_px[[idx[1]]], rig, refine=False)
+    if min(areas) <= 0 or not np.all(np.isfinite(pair.points_mm[0])):
+        return None
+    ratio = area_ratio(areas[0], areas[1], pair.points_mm[0], rig)
+    if abs(ratio) <= np.log(_JOINED_AREA_RATIO):
+        return None
+    return 0 if ratio > 0 else 1
+
+
 def _choose_head(blobs: tuple[SkinBlobs, SkinBlobs], windows, rig: StereoRig,
                  changed: tuple[np.ndarray, np.ndarray], seg: SegmentSettings,
                  subject: Subject, prior_mm: np.ndarray | None = None
@@ -1405,8 +1430,14 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
     # A pair found well off both windows may be a check of the sleeve while the hand is on the
     # face in one view and whole in the other: the placed hand competes, on the windows.
     far = min(di, dj) >= 0 and not on_face and _off_windows(own_blobs, (di, dj), hand_win)
-    if face_known and (min(di, dj) < 0 or on_face or far):
+    # No face in either view: the hand may hide most of it, and what is left of it be one blob
+    # with the hand in one view; that blob is then the face's.
+    joined = _face_joined_hand(own_blobs, (di, dj), rig, seg) \
+        if face_known and min(di, dj) >= 0 and max(head_idx) < 0 and not on_face else None
+    if face_known and (min(di, dj) < 0 or on_face or far or joined is not None):
         face_blobs = tuple(head_idx[c] if head_idx[c] >= 0 else not_hand[c] for c in range(2))
+        if joined is not None:
+            face_blobs = tuple((di, dj)[c] if c == joined else -1 for c in range(2))
         got = _hand_fitted_over_face(blobs, own_blobs, face_blobs, hand_win, face_mm, state,
                                      rig, seg, subject, shoulder, ends_arm)
         if got is None and min(di, dj) < 0 and half_split[0] is not None:
@@ -1419,7 +1450,7 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             got = _hand_fitted_over_face(blobs, (own[0], own[1]), (faces[0], faces[1]),
                                          hand_win, face_mm, state, rig, seg, subject, shoulder,
                                          ends_arm, split=True)
-        if got is not None and (min(di, dj) < 0 or (
+        if got is not None and (min(di, dj) < 0 or joined is not None or (
                 far and _window_costs(got[0], got[1:3], hand_win)
                 < _window_costs(own_blobs, (di, dj), hand_win))
                 or (on_face and _split_took_face(hand_blobs, (di, dj), got, seg))):

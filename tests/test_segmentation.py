@@ -1527,6 +1527,36 @@ def test_a_whole_hand_grown_since_it_was_last_measured_is_placed_over_the_other_
     assert placed(area * 2.6, split=False) is None   # a piece of the hand is still no hand
 
 
+def test_a_hand_blob_far_larger_than_the_other_views_is_joined_by_the_face(settings, rig
+                                                                           ) -> None:
+    # Hard 1760 frames 18-27 at 4: no face found in either view, the hand over most of it; the
+    # right view's blob held the face's remnant too (2275 px against the left view's 1464, the
+    # optics 0.9). Each view's hand is measured against the other's as its camera sees a hand
+    # at the pair's point: the distorted, asymmetric rig gives the views different sizes.
+    from armcap_cli.face_memory import point_on_ray_near
+
+    seg = settings.segment
+    head = np.array([0.0, -150.0, 1800.0])
+    left, right = rig.camera("left"), rig.camera("right")
+    hand = point_on_ray_near(left, left.project(head[None])[0] + [-20.0, 10.0],
+                             head + [0.0, 0.0, -400.0])
+    remnant = hand + [25.0, -30.0, 350.0]   # what the hand leaves of the face, behind it
+
+    def blobs(mask):
+        return skin_blobs.find_blobs(mask, downsample=4)
+
+    whole = (blobs(_disc_mask(left, hand, 40.0)), blobs(_disc_mask(right, hand, 40.0)))
+    assert segmentation._face_joined_hand(whole, (0, 0), rig, seg) is None
+    for c, camera in enumerate((left, right)):
+        joined = list(whole)
+        joined[c] = blobs(_disc_mask(camera, hand, 40.0) | _disc_mask(camera, remnant, 65.0))
+        assert len(joined[c]) == 1
+        assert segmentation._face_joined_hand((joined[0], joined[1]), (0, 0), rig, seg) == c
+    # A hand a fifth larger in one view (turned, or a wrist more bare) is the hand alone.
+    larger = (whole[0], blobs(_disc_mask(right, hand, 44.0)))
+    assert segmentation._face_joined_hand(larger, (0, 0), rig, seg) is None
+
+
 def test_a_split_is_kept_unless_it_lies_well_off_the_hand_placed_from_the_other_view(settings
                                                                                     ) -> None:
     # The split measures the hand in its own view; the placement carries the other view's shape
