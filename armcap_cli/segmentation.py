@@ -524,7 +524,8 @@ def _choose_hand(blobs: tuple[SkinBlobs, SkinBlobs], windows, exclude: tuple[int
             return -1, -1
     cost = (_window_cost(uv_l, windows[0]) + _window_cost(uv_r, windows[1])) if tracked else \
         -(blobs[0].areas_px[i] + blobs[1].areas_px[j])
-    k = int(np.argmin(np.where(ok, cost, np.inf)))
+    # Equal costs (one view's window only, `_one_window_hand`): the pair nearer its epipolar line.
+    k = int(np.lexsort((tri.reproj_px, np.where(ok, cost, np.inf)))[0])
     return int(i[k]), int(j[k])
 
 
@@ -551,6 +552,40 @@ def _arm_end_elsewhere(blobs: tuple[SkinBlobs, SkinBlobs], chosen: tuple[int, in
         return chosen
     there = score(*other)
     return other if there >= max(_ARM_END_SEEN, here + _ARM_END_MARGIN) else chosen
+
+
+def _one_window_hand(blobs: tuple[SkinBlobs, SkinBlobs], windows, exclude: tuple[int, int],
+                     rig: StereoRig, shoulder_mm: np.ndarray, seg: SegmentSettings,
+                     subject: Subject, ends_arm) -> tuple[int, int]:
+    """The hand pair (`_choose_hand`) with one view's window kept and the other view searched
+    whole; (-1, -1) if neither view's window finds one. For a frame whose windows found no
+    hand: one view's track can be led off the hand by a frame measured wrong while the other's
+    still holds it (hard 1775 frame 22 at downsample 4: the frame before, the hand was on the
+    face and the right view's centre 22 px below it, and the window predicted from it lay
+    below the hand). The other view's blob must still agree with the kept one: the epipolar
+    line, the reach, and a legal arm that ends at it. Where each view's window gives a pair,
+    the two compete as `_choose_hand`'s do: on `ends_arm` where one ends an arm seen off the
+    body, then each on its kept window."""
+    anywhere = (None, 0.0)
+    pairs, costs = [], []
+    for c in range(2):
+        if windows[c][0] is None:
+            continue
+        kept = (windows[0], anywhere) if c == 0 else (anywhere, windows[1])
+        pair = _choose_hand(blobs, kept, exclude, rig, shoulder_mm, seg, subject, ends_arm)
+        if min(pair) >= 0 and pair not in pairs:
+            pairs.append(pair)
+            costs.append(float(_window_cost(blobs[c].centroids_px[[pair[c]]], windows[c])[0]))
+    if not pairs:
+        return -1, -1
+    tri = triangulation.triangulate(blobs[0].centroids_px[[i for i, _ in pairs]],
+                                    blobs[1].centroids_px[[j for _, j in pairs]], rig,
+                                    refine=False)
+    ends = ends_arm(tri.points_mm)
+    cost = np.array(costs)
+    if np.max(ends) >= _ARM_END_SEEN:
+        cost = np.where(ends >= np.max(ends) - _ARM_END_MARGIN, cost, np.inf)
+    return pairs[int(np.argmin(cost))]
 
 
 def _pixel_centred(blobs: SkinBlobs, window: tuple[np.ndarray | None, float], exclude: int,
@@ -1362,15 +1397,20 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                                     zip(own_blobs, hand_win, not_hand, strict=True)),
                               hand_win, not_hand, rig, shoulder, seg, subject, ends_arm)
     rel = seg.skin.min_relative_intensity
-    if min(di, dj) >= 0 and max(head_idx) < 0 and any(
-            _larger_than_usual(measure_part(b, k, min_relative_intensity=rel,
-                                            follow_thick=True).area_px, h)
-            for b, k, h in zip(own_blobs, (di, dj), state.hand_areas, strict=True)):
+
+    def holds_the_face(pair: tuple[int, int]) -> bool:
         # No face in either view, and the hand more than twice its usual size in one: the face
         # is one blob with it there, and the pair's point lies between them (hard 1694 frames
         # 34-35 at 8: the left view's 3400 px, its usual 1450; 319-335 mm off, at the face).
         # A hand truly grown that much (out from behind the body) is lost only while no face is
         # found, where no pose is made anyway; the usual area is its own frames' again after.
+        return max(head_idx) < 0 and any(
+            _larger_than_usual(measure_part(b, k, min_relative_intensity=rel,
+                                            follow_thick=True).area_px, h)
+            for b, k, h in zip(own_blobs, pair, state.hand_areas, strict=True))
+
+    in_windows = min(di, dj) >= 0
+    if in_windows and holds_the_face((di, dj)):
         di, dj = -1, -1
     hand_blobs, on_face = own_blobs, False
     # The face lies at the last agreed head once it is settled; before that at the last head
@@ -1457,6 +1497,13 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
             hand_blobs, di, dj = got[:3]
             fitted = got[3:]
             on_face = True
+    if not in_windows and min(di, dj) < 0 and ends_arm is not None \
+            and hand_win[0][0] is not None and hand_win[1][0] is not None:
+        # No pair in the windows, none on the face: the hand may have left one view's window.
+        pair = _one_window_hand(own_blobs, hand_win, not_hand, rig, shoulder, seg, subject,
+                                ends_arm)
+        if min(pair) >= 0 and not holds_the_face(pair):
+            di, dj = pair
     hand_idx = (di, dj)
 
     views, head_px, hand_px = [], [], []

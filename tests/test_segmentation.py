@@ -845,6 +845,7 @@ def test_with_no_face_in_either_view_a_hand_twice_its_usual_size_is_none(setting
     # them. A hand of its usual area is still the hand; so is the big one while a face is seen.
     import cv2
 
+
     head = np.array([0.0, -150.0, 1800.0])
     hand = head + [250.0, 150.0, -100.0]
     bg = _image(480, 640)
@@ -861,14 +862,19 @@ def test_with_no_face_in_either_view_a_hand_twice_its_usual_size_is_none(setting
             return int(mask.sum())
         return paint
 
-    def hand_found(face: bool, usual_px: float) -> bool:
+    def hand_found(face: bool, usual_px: float, tracked: bool = False) -> bool:
         frames, areas = _painted_rooms(rig, head, settings, paint_with(face))
         # The head was found in the last frame; the hand's last five areas were `usual_px`.
         state = replace(segmentation.SegmentState(), head_mm=head, head_frame=2,
                         hand_areas=((usual_px,) * 5, (usual_px,) * 5))
+        if tracked:   # and the hand's windows on it, with the arm test
+            state = replace(state, hand=tuple(
+                blob_prediction.Track2D((2,), (tuple(rig.camera(cam).project(hand[None])[0]),))
+                for cam in segmentation.CAMERAS))
         res, _ = segmentation.segment_frame(3, tuple(frames), backgrounds, rig, state,
                                             settings=settings.segment,
-                                            subject=settings.subject, limits=None)
+                                            subject=settings.subject,
+                                            limits=settings.track.limits if tracked else None)
         assert (min(v.head_blob for v in res.views) >= 0) == face
         return all(v.hand_blob >= 0 for v in res.views)
 
@@ -876,6 +882,10 @@ def test_with_no_face_in_either_view_a_hand_twice_its_usual_size_is_none(setting
     assert hand_found(False, area)
     assert not hand_found(False, area / 2.5)
     assert hand_found(True, area / 2.5)
+    # Nor does the search with one view's window kept (`_one_window_hand`) bring it back
+    # (hard 1784 frame 30 at 8: 346 mm off, at the face).
+    assert hand_found(False, area, tracked=True)
+    assert not hand_found(False, area / 2.5, tracked=True)
 
 
 def test_a_part_in_detached_pieces_is_split_largest_first() -> None:
@@ -2949,10 +2959,9 @@ def test_a_shirt_of_skin_coloured_checks_is_no_skin_once_face_and_shirt_are_seen
     assert min(hand_shaped(unseen[1])) > 15
 
 
-def _a_hand_and_a_check(rig, settings, check_from_head_mm):
-    """Frame 0 of a painted session: the face, a hand disc and a hand-sized check of the shirt
-    at `check_from_head_mm` from the head. (hand, check, blobs, the head's blob per view, the
-    shoulder), mm and blob indices."""
+def _hand_and_check_frames(rig, settings, check_from_head_mm):
+    """A painted pair: the face, a hand disc and a hand-sized check of the shirt at
+    `check_from_head_mm` from the head. (head, hand, check (mm), the frames)."""
     import cv2
 
     head = np.array([0.0, -150.0, 1800.0])
@@ -2966,6 +2975,13 @@ def _a_hand_and_a_check(rig, settings, check_from_head_mm):
                        SKIN_BGR, -1)
 
     frames, _ = _painted_rooms(rig, head, settings, paint)
+    return head, hand, check, frames
+
+
+def _a_hand_and_a_check(rig, settings, check_from_head_mm):
+    """Frame 0 of `_hand_and_check_frames`'s session. (hand, check, blobs, the head's blob per
+    view, the shoulder), mm and blob indices."""
+    head, hand, check, frames = _hand_and_check_frames(rig, settings, check_from_head_mm)
     res = _segment_first_frame(frames, rig, settings)
     return (hand, check, res.blobs, tuple(v.head_blob for v in res.views),
             body.shoulder_from_head(head, settings.subject))
@@ -3039,6 +3055,65 @@ def test_a_hand_window_settled_on_a_check_lets_go_of_it_for_an_arm_that_ends_els
     assert outcome(0.95, 0.70) == "check"     # an arm seen ending at the check too
     assert outcome(0.55, 0.45) == "check"     # none seen off the body: nothing to go on
     assert outcome(0.62, 0.58) == "check"     # not clearly better
+
+
+def test_a_hand_gone_from_one_views_window_is_paired_from_the_other_views(settings, rig
+                                                                          ) -> None:
+    # Hard 1775 frame 22 at downsample 4: the frame before, the hand was on the face and the
+    # right view's centre 22 px below it, and the right window predicted from it lay below the
+    # hand. The left window held the hand, the pair of windows nothing, and the frame had no
+    # hand. One view's window kept and the other view searched whole, the other view's blob
+    # must still agree with the kept one (the epipolar line, the reach, an arm that ends at it).
+    hand, check, blobs, exclude, shoulder = _a_hand_and_a_check(rig, settings,
+                                                                 [150.0, 120.0, -60.0])
+    seg, subject = settings.segment, settings.subject
+    at = {cam: rig.camera(cam).project(p[None])[0]
+          for cam, p in (("left", hand), ("right", hand))}
+    check_at = {cam: rig.camera(cam).project(check[None])[0] for cam in segmentation.CAMERAS}
+    below = np.array([30.0, 45.0])   # off both the hand and the check
+    ends_arm = _ends_at(hand, 0.95, 0.45)
+
+    def px_off(pair, points):
+        return max(float(np.linalg.norm(blobs[c].centroids_px[pair[c]] - points[cam]))
+                   for c, cam in enumerate(segmentation.CAMERAS))
+
+    def one_window(windows, test=ends_arm):
+        return segmentation._one_window_hand(blobs, windows, exclude, rig, shoulder, seg,
+                                             subject, test)
+
+    led_off = ((at["left"], 15.0), (at["right"] + below, 15.0))
+    assert segmentation._choose_hand(blobs, led_off, exclude, rig, shoulder, seg, subject,
+                                     ends_arm) == (-1, -1)
+    assert px_off(one_window(led_off), at) < 3.0
+    assert px_off(one_window(((at["left"] + below, 15.0), (at["right"], 15.0))), at) < 3.0
+    # Neither window on a hand-shaped pair: none (the windows grow back with the misses).
+    assert one_window(((at["left"] + below, 15.0), (at["right"] + below, 15.0))) == (-1, -1)
+    # The kept view's blob agrees with no blob an arm ends at: none.
+    assert one_window(led_off, _ends_at(hand, np.nan, 0.45)) == (-1, -1)
+    # One window on the hand, the other on the check: each gives a pair. The hand's, which ends
+    # an arm seen off the body, is taken; where no arm is seen ending at either, the pair
+    # nearer its kept window's centre.
+    split = ((at["left"] + [4.0, 0.0], 15.0), (check_at["right"], 15.0))
+    assert px_off(one_window(split), at) < 3.0
+    assert px_off(one_window(split, _ends_at(hand, 0.5, 0.45)), check_at) < 3.0
+
+
+def test_a_frame_whose_windows_hold_the_hand_in_one_view_only_finds_it(settings, rig) -> None:
+    # `_one_window_hand` in `segment_frame`: the left track on the hand, the right one led
+    # 60 px below it. The frame finds the hand (without it: none), and the right view's track
+    # takes it up again.
+    head, hand, _, frames = _hand_and_check_frames(rig, settings, [150.0, 120.0, -60.0])
+    bg = _image(480, 640)
+    backgrounds = segmentation.prepare_backgrounds((bg, bg), settings.segment)
+    at = [rig.camera(cam).project(hand[None])[0] for cam in segmentation.CAMERAS]
+    tracks = (blob_prediction.Track2D((0,), (tuple(at[0]),)),
+              blob_prediction.Track2D((0,), (tuple(at[1] + [0.0, 60.0]),)))
+    state = replace(segmentation.SegmentState(), hand=tracks)
+    res, after = segmentation.segment_frame(1, tuple(frames), backgrounds, rig, state,
+                                            settings=settings.segment, subject=settings.subject,
+                                            limits=settings.track.limits)
+    assert np.linalg.norm(res.hand_mm - hand) < 30.0
+    assert np.linalg.norm(np.array(after.hand[1].uv_px[-1]) - at[1]) < 3.0
 
 
 def test_a_hand_meeting_the_face_in_one_view_before_the_templates_know_the_face_is_found(
