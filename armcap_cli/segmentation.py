@@ -714,6 +714,22 @@ def _larger_than_usual(area_px: float, history: tuple[float, ...]) -> bool:
     return area_px > _HAND_AREA_FACTOR * max(float(np.median(history)), history[-1])
 
 
+def _holds_the_face(blobs: tuple[SkinBlobs, SkinBlobs], pair: tuple[int, int],
+                    head_idx: tuple[int, int], hand_areas: tuple[tuple[float, ...], ...],
+                    seg: SegmentSettings) -> bool:
+    """Whether the hand pair `pair` holds the face too: no face found in either view
+    (`head_idx`), and the hand more than twice its usual size in one (`_larger_than_usual`).
+    The face is then one blob with it there, and the pair's point lies between them (hard 1694
+    frames 34-35 at 8: the left view's 3400 px, its usual 1450; 319-335 mm off, at the face).
+    A hand truly grown that much (out from behind the body) is lost only while no face is
+    found, where no pose is made anyway; the usual area is its own frames' again after."""
+    rel = seg.skin.min_relative_intensity
+    return max(head_idx) < 0 and any(
+        _larger_than_usual(measure_part(b, k, min_relative_intensity=rel,
+                                        follow_thick=True).area_px, h)
+        for b, k, h in zip(blobs, pair, hand_areas, strict=True))
+
+
 def _apart_from_face(off_face: SkinBlobs, index: int, blobs: SkinBlobs, face_index: int
                      ) -> bool:
     """Is blob `index` of the blobs left with the face taken out (`blobs_off_the_face`) one that
@@ -1397,20 +1413,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
                                     zip(own_blobs, hand_win, not_hand, strict=True)),
                               hand_win, not_hand, rig, shoulder, seg, subject, ends_arm)
     rel = seg.skin.min_relative_intensity
-
-    def holds_the_face(pair: tuple[int, int]) -> bool:
-        # No face in either view, and the hand more than twice its usual size in one: the face
-        # is one blob with it there, and the pair's point lies between them (hard 1694 frames
-        # 34-35 at 8: the left view's 3400 px, its usual 1450; 319-335 mm off, at the face).
-        # A hand truly grown that much (out from behind the body) is lost only while no face is
-        # found, where no pose is made anyway; the usual area is its own frames' again after.
-        return max(head_idx) < 0 and any(
-            _larger_than_usual(measure_part(b, k, min_relative_intensity=rel,
-                                            follow_thick=True).area_px, h)
-            for b, k, h in zip(own_blobs, pair, state.hand_areas, strict=True))
-
     in_windows = min(di, dj) >= 0
-    if in_windows and holds_the_face((di, dj)):
+    if in_windows and _holds_the_face(own_blobs, (di, dj), head_idx, state.hand_areas, seg):
         di, dj = -1, -1
     hand_blobs, on_face = own_blobs, False
     # The face lies at the last agreed head once it is settled; before that at the last head
@@ -1502,7 +1506,8 @@ def segment_frame(frame: int, frames_bgr: tuple[np.ndarray, np.ndarray],
         # No pair in the windows, none on the face: the hand may have left one view's window.
         pair = _one_window_hand(own_blobs, hand_win, not_hand, rig, shoulder, seg, subject,
                                 ends_arm)
-        if min(pair) >= 0 and not holds_the_face(pair):
+        if min(pair) >= 0 and not _holds_the_face(own_blobs, pair, head_idx, state.hand_areas,
+                                                  seg):
             di, dj = pair
     hand_idx = (di, dj)
 
