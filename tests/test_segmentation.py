@@ -317,6 +317,35 @@ def test_a_hand_raised_above_a_hidden_face_is_not_taken_for_the_head(settings, r
     assert segmentation._choose_head(blobs, windows, rig, fg, seg, subject, prior)[:2] == (-1, -1)
 
 
+def test_a_head_pair_is_gated_across_the_line_of_sight_more_tightly_than_along_it(settings, rig
+                                                                                  ) -> None:
+    # Hard 1806 frames 69-71: a hand raised above a face the forearm hides, 160 mm above it and
+    # 190 mm nearer, lay 230-249 mm off the prior: inside the 250 mm gate, and the head it gave
+    # became the next frames' prior, which followed the hand 716 mm off. The grid's centres put
+    # a face's depth off by up to the whole gate, but across the line of sight to a few mm: a
+    # pair is a head within 120 mm across it.
+    seg, subject = settings.segment, settings.subject
+    head = np.array([0.0, -150.0, 1800.0])
+    fg = (np.ones((480, 640), bool), np.ones((480, 640), bool))
+    windows = ((None, np.inf), (None, np.inf))
+    origin = 0.5 * (rig.camera("left").centre_world_mm + rig.camera("right").centre_world_mm)
+    sight = (head - origin) / np.linalg.norm(head - origin)
+
+    def found_at(point):
+        blobs = _disc_blobs(rig, {"left": [point], "right": [point]})
+        return segmentation._choose_head(blobs, windows, rig, fg, seg, subject, head)[:2]
+
+    up = np.cross(sight, [1.0, 0.0, 0.0])
+    up = -up / np.linalg.norm(up) if up[1] > 0 else up / np.linalg.norm(up)   # image up
+    hand = head + 160.0 * up - 180.0 * sight   # 240 mm off: inside the whole gate
+    assert np.linalg.norm(hand - head) < segmentation._HEAD_GATE_MM
+    assert found_at(hand) == (-1, -1)
+    assert min(found_at(head - 220.0 * sight)) >= 0                # depth off by 220 mm
+    assert min(found_at(head + 90.0 * up - 150.0 * sight)) >= 0    # 90 mm across, 175 in all
+    assert segmentation._across_the_ray(hand[None], head, rig)[0] == pytest.approx(160.0,
+                                                                                   abs=0.5)
+
+
 def _camouflaged_person(settings, rig, seg):
     """A person whose shirt and sleeve differ from the grey wall by 16 grey levels in each
     channel (under the silhouette's threshold, 28, over the skin's change test's, 10), the arm
