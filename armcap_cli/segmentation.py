@@ -314,19 +314,23 @@ _HEAD_GATE_MM = 250.0
 # in 27 session runs at 4 and 8, 2953 of the 2955 whose head was measured within 40 mm lay
 # within 75 mm across the left camera's line of sight (hard 1733, 1796: a hand over the face's
 # edge). A hand raised above a face the forearm hides lay 172-174 mm across and 230-249 mm off
-# in all (hard 1806 frames 69-71, at 4 and at 8: the other two, frame 69, whose head the view
-# checks put right after; the prior, the last head found, then followed it 716 mm off).
+# in all (hard 1806 frames 69-71, at 4 and at 8), and was taken for the head; the prior, the
+# last head found, then followed it, 716 mm off. (The other two are its frame 69, where the
+# view checks put the head right after.)
 _HEAD_ACROSS_GATE_MM = 120.0
 
 
 def _across_the_ray(points_mm: np.ndarray, prior_mm: np.ndarray, rig: StereoRig) -> np.ndarray:
     """(N,) how far (mm) each point lies from the line of sight through `prior_mm` from the
     midpoint of the two cameras' centres, along which a pair's error in disparity moves it."""
-    origin = 0.5 * (rig.camera(CAMERAS[0]).centre_world_mm + rig.camera(CAMERAS[1]).centre_world_mm)
+    origin = 0.5 * (rig.camera(CAMERAS[0]).centre_world_mm
+                    + rig.camera(CAMERAS[1]).centre_world_mm)
     ray = prior_mm - origin
     ray = ray / np.linalg.norm(ray)
     d = np.asarray(points_mm, np.float64) - prior_mm
     return np.linalg.norm(d - (d @ ray)[:, None] * ray, axis=-1)
+
+
 # The head's centre leaves out pixels brighter than this x the head blob's median R+G+B: a pale
 # skin-coloured wall's specks around the head (`no_brighter_than`). A lit face's own highlights
 # stay under it: over the 72 sessions measured (every 30th frame, downsample 8) it moved only
