@@ -548,7 +548,8 @@ def _choose_hand(blobs: tuple[SkinBlobs, SkinBlobs], windows, exclude: tuple[int
             return -1, -1
     cost = (_window_cost(uv_l, windows[0]) + _window_cost(uv_r, windows[1])) if tracked else \
         -(blobs[0].areas_px[i] + blobs[1].areas_px[j])
-    # Equal costs (one view's window only, `_one_window_hand`): the pair nearer its epipolar line.
+    # Of equal costs (one view's window only, `_one_window_hand`), the pair nearer its epipolar
+    # line.
     k = int(np.lexsort((tri.reproj_px, np.where(ok, cost, np.inf)))[0])
     return int(i[k]), int(j[k])
 

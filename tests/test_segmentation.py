@@ -3096,8 +3096,7 @@ def test_a_hand_gone_from_one_views_window_is_paired_from_the_other_views(settin
     hand, check, blobs, exclude, shoulder = _a_hand_and_a_check(rig, settings,
                                                                  [150.0, 120.0, -60.0])
     seg, subject = settings.segment, settings.subject
-    at = {cam: rig.camera(cam).project(p[None])[0]
-          for cam, p in (("left", hand), ("right", hand))}
+    at = {cam: rig.camera(cam).project(hand[None])[0] for cam in segmentation.CAMERAS}
     check_at = {cam: rig.camera(cam).project(check[None])[0] for cam in segmentation.CAMERAS}
     below = np.array([30.0, 45.0])   # off both the hand and the check
     ends_arm = _ends_at(hand, 0.95, 0.45)
